@@ -1,0 +1,56 @@
+"""RLlib `MultiAgentEnv` over one of our PettingZoo ParallelEnvs.
+
+Why our own and not `ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv`: that
+wrapper builds its agent ids from a `set` (order not deterministic across processes) and
+ignores the env's own `possible_agents`; slot order matters here, because a slot's place in
+the token array is its identity. This adapter keeps `possible_agents` as the env defines
+them, passes roster changes through, and adds RLlib's ``"__all__"`` flags.
+"""
+
+from __future__ import annotations
+
+from ray.rllib.env.multi_agent_env import MultiAgentEnv
+
+from .base import TeamParticleEnv
+
+
+class RLlibTeamEnv(MultiAgentEnv):
+    def __init__(self, par_env: TeamParticleEnv):
+        super().__init__()
+        self.par_env = par_env
+        self.possible_agents = list(par_env.possible_agents)
+        self.agents = list(par_env.agents)
+        self.observation_spaces = {a: par_env.observation_space(a) for a in self.possible_agents}
+        self.action_spaces = {a: par_env.action_space(a) for a in self.possible_agents}
+        self.render_mode = par_env.render_mode
+        self.metadata = dict(par_env.metadata)
+
+    def reset(self, *, seed=None, options=None):
+        obs, infos = self.par_env.reset(seed=seed, options=options)
+        self.agents = list(self.par_env.agents)
+        return obs, infos
+
+    def step(self, action_dict):
+        obs, rewards, terminateds, truncateds, infos = self.par_env.step(action_dict)
+        self.agents = list(self.par_env.agents)
+        over = not self.agents
+        truncated_any = any(truncateds.values())
+        terminateds["__all__"] = over and not truncated_any
+        truncateds["__all__"] = over and truncated_any
+        return obs, rewards, terminateds, truncateds, infos
+
+    # Roster changes, forwarded (e.g. from `env_runner.env.envs[i].unwrapped.add_agent`).
+    def add_agent(self, team: str, mid_episode: bool = False) -> str:
+        aid = self.par_env.add_agent(team, mid_episode=mid_episode)
+        self.agents = list(self.par_env.agents)
+        return aid
+
+    def remove_agent(self, agent_id: str) -> None:
+        self.par_env.remove_agent(agent_id)
+        self.agents = list(self.par_env.agents)
+
+    def render(self):
+        return self.par_env.render()
+
+    def close(self):
+        self.par_env.close()
