@@ -299,7 +299,8 @@ class TeamParticleEnv(ParallelEnv):
         obs = self._observations(self.agents)
         return obs, {a: {} for a in self.agents}
 
-    def _set_action(self, aid: str, action) -> None:
+    def _force(self, aid: str, action) -> np.ndarray:
+        """The action force for one agent; raises before anything in the env changes."""
         body = self._bodies[aid]
         if self.continuous_actions:
             a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -315,21 +316,20 @@ class TeamParticleEnv(ParallelEnv):
                     " (stay, left, right, down, up)"
                 )
             u = _DIRECTIONS[int(action)]
-        body.action.u = u * (5.0 if body.accel is None else body.accel)
+        return u * (5.0 if body.accel is None else body.accel)
 
     def step(self, actions: dict):
         if not self.agents:
             raise ValueError("step() called with no agents left; call reset() first")
+        forces = {a: self._force(a, actions[a]) for a in self._in_physics
+                  if a in actions and a not in self._joined}
         # Roster changes due now (schedule entries and dropouts after `self.steps` steps).
         self._apply_schedule(step=self.steps)
         for aid, at in self._dropout_at.items():
             if at == self.steps and aid in self._in_physics:
                 self._depart(aid, "dropout")
-        for aid in self._in_physics:
-            if aid in actions and aid not in self._joined:
-                self._set_action(aid, actions[aid])
-            else:
-                self._bodies[aid].action.u = np.zeros(2)        # no action: stay
+        for aid in self._in_physics:            # no action (e.g. just joined): stay
+            self._bodies[aid].action.u = forces.get(aid, np.zeros(2))
         self.world.step()
         self.steps += 1
 

@@ -19,10 +19,12 @@ def make_env(name: str, **env_config) -> TeamParticleEnv:
     return ENV_CLASSES[name](**env_config)
 
 
-def make_rllib_env(name: str, env_config) -> "RLlibTeamEnv":  # noqa: F821
+def make_rllib_env(name: str, env_config) -> RLlibTeamEnv:  # noqa: F821
     from .rllib_adapter import RLlibTeamEnv
 
-    return RLlibTeamEnv(make_env(name, **dict(env_config or {})))
+    # `env_config` is RLlib's EnvContext (a dict with `worker_index` as an attribute).
+    return RLlibTeamEnv(make_env(name, **dict(env_config or {})),
+                        worker_index=getattr(env_config, "worker_index", None) or 0)
 
 
 def _creator(name):

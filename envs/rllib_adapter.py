@@ -9,15 +9,22 @@ them, passes roster changes through, and adds RLlib's ``"__all__"`` flags.
 
 from __future__ import annotations
 
+import itertools
+
+import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from .base import TeamParticleEnv
 
+# Adapters created in this process, in order (see `_derive_seed`).
+_instance_counter = itertools.count()
+
 
 class RLlibTeamEnv(MultiAgentEnv):
-    def __init__(self, par_env: TeamParticleEnv):
+    def __init__(self, par_env: TeamParticleEnv, worker_index: int = 0):
         super().__init__()
         self.par_env = par_env
+        self._seed_salt = (int(worker_index), next(_instance_counter))
         self.possible_agents = list(par_env.possible_agents)
         self.agents = list(par_env.agents)
         self.observation_spaces = {a: par_env.observation_space(a) for a in self.possible_agents}
@@ -25,8 +32,21 @@ class RLlibTeamEnv(MultiAgentEnv):
         self.render_mode = par_env.render_mode
         self.metadata = dict(par_env.metadata)
 
+    def _derive_seed(self, seed):
+        """Distinct, reproducible streams for each sub-env and env runner.
+
+        RLlib's env checker resets every sub-env with ``seed=42``
+        (`utils/pre_checks/env.py:46`) and, without ``config.seed``, the env runner never
+        seeds again: the ``num_envs_per_env_runner`` copies (and all remote runners) would
+        then play identical episodes. Mixing in the worker index and this adapter's
+        creation index keeps seeded runs reproducible and the copies independent.
+        """
+        if seed is None:
+            return None
+        return int(np.random.SeedSequence([int(seed), *self._seed_salt]).generate_state(1)[0])
+
     def reset(self, *, seed=None, options=None):
-        obs, infos = self.par_env.reset(seed=seed, options=options)
+        obs, infos = self.par_env.reset(seed=self._derive_seed(seed), options=options)
         self.agents = list(self.par_env.agents)
         return obs, infos
 

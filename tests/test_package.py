@@ -1,0 +1,52 @@
+"""The package's public entry points."""
+
+import numpy as np
+import pytest
+from pettingzoo import ParallelEnv
+
+
+def test_import_registers_envs_with_tune():
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    import rllib_roma  # noqa: F401
+
+    for name in ("finding_home", "predator_prey"):
+        assert _global_registry.contains(ENV_CREATOR, name)
+        env = _global_registry.get(ENV_CREATOR, name)({})
+        assert list(env.possible_agents) == list(env.par_env.possible_agents)
+
+
+@pytest.mark.parametrize("name,kwargs,agents", [
+    ("finding_home", {"num_green": 3, "num_red": 1},
+     ["green_0", "green_1", "green_2", "red_0"]),
+    ("predator_prey", {"num_predators": 2, "num_prey": 2},
+     ["predator_0", "predator_1", "prey_0", "prey_1"]),
+])
+def test_make_env_returns_the_parallel_env(name, kwargs, agents):
+    import rllib_roma
+
+    env = rllib_roma.make_env(name, **kwargs)
+    assert isinstance(env, ParallelEnv)
+    env.reset(seed=0)
+    assert env.agents == agents
+
+
+def test_env_package_does_not_claim_a_top_level_name():
+    import rllib_roma.envs
+
+    assert rllib_roma.envs.__name__ == "rllib_roma.envs"
+    assert rllib_roma.envs.FindingHomeEnv.__module__.startswith("rllib_roma.envs.")
+
+
+@pytest.mark.parametrize("name", ["finding_home", "predator_prey"])
+def test_rgb_array_render_returns_a_frame(name):
+    import rllib_roma
+
+    env = rllib_roma.make_env(name, render_mode="rgb_array")
+    env.reset(seed=3)
+    env.step({a: 2 for a in env.agents})
+    frame = env.render()
+    assert frame.shape == (700, 700, 3) and frame.dtype == np.uint8
+    # Not a blank canvas: bodies are drawn in colour.
+    assert (frame != 255).any(axis=-1).mean() > 0.001
+    env.close()
