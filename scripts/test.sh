@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# Fresh machine -> installed package with dev extras -> the whole test suite (README, CI).
+# Fails when pytest ran no test (exit code 5) instead of passing silently.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then "$PY" -m venv .venv || exit 1; fi
+.venv/bin/python -m pip install -q -e ".[dev]" 2>&1 | grep -v "^WARNING: Location"
+[ "${PIPESTATUS[0]}" -eq 0 ] || { echo "install failed"; exit 1; }
+.venv/bin/python -m pytest "$@"
+rc=$?
+if [ "$rc" -eq 5 ]; then
+  echo "pytest collected no tests: failing on purpose (a green run must execute tests)"
+  exit 1
+fi
+exit "$rc"
