@@ -1,0 +1,95 @@
+"""RLlib `MultiAgentEpisode`s → rows of time-aligned joint transitions.
+
+Env runners return episode *chunks* (an episode split across `sample()` calls). Chunks are
+concatenated by episode id until the episode is done, then every env step becomes a row
+holding each agent that acted in it. Waiting for the end costs at most one episode (25
+steps) of delay, and avoids reasoning about lookback buffers in half-episodes.
+
+Bootstrapping: RLlib marks *every* agent terminated once some agents terminated and the
+rest were truncated (`env/multi_agent_episode.py:416` and `:457`), so a transition is
+terminal only if the agent is terminated **and not** truncated.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+
+
+class EpisodeAssembler:
+    """Holds unfinished episode chunks; hands out finished episodes."""
+
+    def __init__(self):
+        self._open: dict[str, MultiAgentEpisode] = {}
+
+    def __len__(self):
+        return len(self._open)
+
+    def add(self, chunks: list[MultiAgentEpisode]) -> list[MultiAgentEpisode]:
+        done = []
+        for chunk in chunks:
+            ep = self._open.get(chunk.id_)
+            if ep is None:
+                ep = chunk
+            else:
+                ep.concat_episode(chunk)
+            if ep.is_done:
+                self._open.pop(chunk.id_, None)
+                done.append(ep)
+            else:
+                self._open[chunk.id_] = ep
+        return done
+
+
+def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> list[dict]:
+    """One row per env step of a finished episode (see `JointReplayBuffer.add_rows`)."""
+    per_step: dict[int, list[tuple]] = defaultdict(list)
+    for aid, sa in episode.agent_episodes.items():
+        if aid not in slot_index:
+            raise ValueError(f"agent id {aid!r} is not a slot of this env; allowed: "
+                             f"{list(slot_index)}")
+        acts = np.asarray(sa.get_actions())
+        n = len(acts)
+        if n == 0:
+            continue
+        obs = sa.get_observations()
+        tokens, mask = np.asarray(obs["tokens"]), np.asarray(obs["mask"]) > 0.5
+        rewards = np.asarray(sa.get_rewards(), np.float32)
+        terminal = bool(sa.is_terminated and not sa.is_truncated)
+        env_steps = _agent_env_steps(episode, aid, n)
+        for k in range(n):
+            last = k == n - 1
+            per_step[env_steps[k]].append((
+                slot_index[aid], tokens[k], mask[k], tokens[k + 1], mask[k + 1],
+                int(acts[k]), rewards[k], last and terminal, not (last and terminal)))
+    rows = []
+    for t in sorted(per_step):
+        cols = sorted(per_step[t], key=lambda c: c[0])
+        rows.append({
+            "slots": np.array([c[0] for c in cols], np.int16),
+            "obs_tokens": np.stack([c[1] for c in cols]),
+            "obs_mask": np.stack([c[2] for c in cols]),
+            "next_tokens": np.stack([c[3] for c in cols]),
+            "next_mask": np.stack([c[4] for c in cols]),
+            "actions": np.array([c[5] for c in cols], np.int64),
+            "rewards": np.array([c[6] for c in cols], np.float32),
+            "terminated": np.array([c[7] for c in cols], bool),
+            "next_present": np.array([c[8] for c in cols], bool),
+        })
+    return rows
+
+
+def _agent_env_steps(episode: MultiAgentEpisode, aid: str, n: int) -> list[int]:
+    """Env step at which the agent took each of its n actions."""
+    mapping = episode.env_t_to_agent_t[aid]
+    data = list(mapping.data)[mapping.lookback:]
+    steps = [None] * n
+    for env_t, agent_t in enumerate(data):
+        if agent_t != "S" and isinstance(agent_t, (int, np.integer)) and agent_t < n:
+            if steps[agent_t] is None:
+                steps[agent_t] = env_t
+    if any(s is None for s in steps):
+        raise RuntimeError(f"episode {episode.id_}: cannot align agent {aid!r} in time")
+    return steps

@@ -1,0 +1,133 @@
+"""Time-aligned joint transitions for a centralized critic.
+
+RLlib's `MultiAgentEpisodeReplayBuffer` samples each module on its own ("independent") or
+returns per-module columns of different lengths with no row id ("synchronized",
+`utils/replay_buffers/multi_agent_episode_buffer.py:353`, `:1045`), and never the last
+transition of an episode (`:326`). A MADDPG/MATD3 critic needs, for one env step, every
+present agent's (observation, action, reward, next observation) side by side. This buffer
+stores exactly that: one row per env step, one column per agent present in it.
+
+Row layout (A = most agents ever present in one step, T = token columns in use)::
+
+    agent_slot   (A,)       slot index of each column's agent, -1 = empty column
+    obs_tokens   (A, T, F)  its observation, restricted to the token columns in use
+    obs_mask     (A, T)     presence mask of those tokens
+    next_tokens / next_mask  the same after the step
+    actions      (A,)       int actions
+    rewards      (A,)
+    terminated   (A,)       no bootstrap (the agent left; a dropout counts as leaving)
+    next_present (A,)       still present after the step (bootstrap from next obs)
+
+Token columns are cut to the agent slots that were ever present (plus landmarks): a 2g2r
+run at capacity 8 stores 6 of 18 tokens. Storage grows by doubling up to ``capacity``,
+then works as a ring; when a new slot appears, or more agents than ever before share a
+step, the arrays widen (rare; old rows get the new columns masked out).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class JointReplayBuffer:
+    def __init__(self, capacity: int, num_agent_slots: int, num_tokens: int, token_dim: int,
+                 seed: int | None = None):
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+            raise ValueError(f"replay capacity is {capacity!r}; it must be an int >= 1")
+        self.capacity = capacity
+        self.num_agent_slots = num_agent_slots
+        self.num_tokens = num_tokens
+        self.token_dim = token_dim
+        self.rng = np.random.default_rng(seed)
+        # Token columns in use, as global token indices (slots first, then landmarks).
+        self.token_cols = np.arange(num_agent_slots, num_tokens)       # landmarks always
+        self.width = 0                      # A
+        self._data: dict[str, np.ndarray] = {}
+        self._size = 0
+        self._next = 0
+        self.num_added = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    # ------------------------------------------------------------------ storage
+    def _alloc(self, rows: int, width: int, cols: int) -> dict[str, np.ndarray]:
+        F = self.token_dim
+        return {
+            "agent_slot": np.full((rows, width), -1, np.int16),
+            "obs_tokens": np.zeros((rows, width, cols, F), np.float32),
+            "obs_mask": np.zeros((rows, width, cols), bool),
+            "next_tokens": np.zeros((rows, width, cols, F), np.float32),
+            "next_mask": np.zeros((rows, width, cols), bool),
+            "actions": np.zeros((rows, width), np.int64),
+            "rewards": np.zeros((rows, width), np.float32),
+            "terminated": np.zeros((rows, width), bool),
+            "next_present": np.zeros((rows, width), bool),
+        }
+
+    def _grow(self, need_rows: int, width: int, token_cols: np.ndarray) -> None:
+        rows = len(self._data["agent_slot"]) if self._data else 0
+        new_rows = rows
+        while new_rows < need_rows:
+            new_rows = min(self.capacity, max(1024, 2 * new_rows))
+        if new_rows == rows and width == self.width and len(token_cols) == len(self.token_cols):
+            return
+        new = self._alloc(new_rows, width, len(token_cols))
+        if self._data:
+            old_pos = np.searchsorted(token_cols, self.token_cols)    # old cols inside new
+            for key, arr in self._data.items():
+                dst = new[key]
+                if arr.ndim >= 3:          # (rows, A, cols[, F])
+                    dst[:rows, : self.width][:, :, old_pos] = arr
+                else:
+                    dst[:rows, : self.width] = arr
+        self._data = new
+        self.width = width
+        self.token_cols = token_cols
+
+    # ------------------------------------------------------------------ add
+    def add_rows(self, rows: list[dict]) -> None:
+        """Each row: {"slots": (n,), "obs_tokens": (n, T, F), "obs_mask": (n, T), "next_*",
+        "actions": (n,), "rewards": (n,), "terminated": (n,), "next_present": (n,)},
+        with tokens at full width T (as the env produces them)."""
+        if not rows:
+            return
+        used = set(self.token_cols.tolist())
+        for r in rows:
+            present = np.flatnonzero(r["obs_mask"].any(axis=0) | r["next_mask"].any(axis=0))
+            used.update(present.tolist())
+        cols = np.array(sorted(used), dtype=np.int64)
+        width = max(self.width, max(len(r["slots"]) for r in rows))
+        self._grow(max(1, self._next), width, cols)
+        for r in rows:
+            if self._next >= len(self._data["agent_slot"]):          # below capacity: grow
+                self._grow(self._next + 1, self.width, self.token_cols)
+            d, i, n = self._data, self._next, len(r["slots"])
+            d["agent_slot"][i] = -1
+            d["agent_slot"][i, :n] = r["slots"]
+            for key in ("actions", "rewards", "terminated", "next_present"):
+                d[key][i] = 0
+                d[key][i, :n] = r[key]
+            for key in ("obs_tokens", "obs_mask", "next_tokens", "next_mask"):
+                d[key][i] = 0
+                d[key][i, :n] = r[key][:, cols]
+            self._next = (i + 1) % self.capacity
+            self._size = min(self._size + 1, self.capacity)
+            self.num_added += 1
+
+    # ------------------------------------------------------------------ sample
+    def sample(self, batch_size: int) -> dict[str, np.ndarray]:
+        if batch_size > self.capacity:
+            raise ValueError(
+                f"batch size {batch_size} is larger than the replay capacity {self.capacity}; "
+                "allowed: batch size <= capacity"
+            )
+        if self._size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self._size, size=batch_size)
+        batch = {k: v[idx] for k, v in self._data.items()}
+        batch["agent_slot"] = batch["agent_slot"].astype(np.int64)
+        # Which global token each column is; agent slots keep their index, landmarks -1.
+        token_slot = np.where(self.token_cols < self.num_agent_slots, self.token_cols, -1)
+        batch["token_slot"] = np.broadcast_to(token_slot, (batch_size, len(token_slot))).copy()
+        return batch

@@ -1,0 +1,250 @@
+"""RoMA (MATD3-based) on RLlib's new API stack: `RoMAConfig` and the `RoMA` Algorithm.
+
+Training loop (paper VI.B), one `training_step` = one cycle::
+
+    sample env_steps_per_cycle (100) env steps from the env runners
+      → finished episodes → joint rows (every present agent side by side) → joint replay
+    if replay ≥ num_steps_sampled_before_learning_starts:
+      critic_updates_per_cycle (4) × learner_group.update(batch of 1024 joint rows)
+          every policy_delay-th (2nd) update also steps the policies and the targets
+      push all modules' weights (the shared one included) to every env runner
+"""
+
+from __future__ import annotations
+
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.env.env_context import EnvContext
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS,
+    ENV_RUNNER_SAMPLING_TIMER,
+    LEARNER_RESULTS,
+    LEARNER_UPDATE_TIMER,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    SYNCH_WORKER_WEIGHTS_TIMER,
+    TIMERS,
+)
+
+from rllib_roma.algorithms.roma.default_roma_rl_module import (
+    SHARED_MODULE_ID,
+    env_model_config,
+    map_agent_to_own_module,
+    roma_module_spec,
+)
+from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
+from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+
+REWARD_MODES = ("own", "team", "global")
+
+# Every RoMA-specific setting, with its default. All are `RoMAConfig.training(...)` kwargs.
+ROMA_DEFAULTS = dict(
+    # Networks (paper IV, VI.B).
+    hidden_dim=32, embedding_dim=8, num_heads=2, policy_feature_dim=128,
+    value_feature_dim=64, block_hidden_dim=64, num_blocks=None,   # None: number of agent types
+    use_id_embedding=True, ensemble_heads=True,
+    # MATD3 (paper VI.B).
+    replay_capacity=1_000_000, env_steps_per_cycle=100, critic_updates_per_cycle=4,
+    policy_delay=2, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, gumbel_temperature=1.0,
+    policy_regularization=1e-3, reward_mode="own",
+    num_steps_sampled_before_learning_starts=2500,          # replay rows (joint env steps)
+    # Exploration: ε-greedy around samples of the policy, ε decays linearly.
+    exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
+    exploration_timesteps=50_000,
+)
+
+
+class RoMAConfig(AlgorithmConfig):
+    """Config for `RoMA`.
+
+    .. code-block:: python
+
+        from rllib_roma import RoMAConfig
+
+        config = (RoMAConfig()
+                  .environment("finding_home", env_config={"num_green": 2, "num_red": 2})
+                  .training(tau=0.01, embedding_dim=8))
+        algo = config.build_algo()
+        print(algo.train())
+
+    Each agent id of the env gets its own module (id == agent id); a ``__shared__`` module
+    owns every shared layer. Unless ``.multi_agent(...)`` is set explicitly, the policies
+    are the agents present at the env's first reset.
+    """
+
+    def __init__(self, algo_class=None):
+        super().__init__(algo_class=algo_class or RoMA)
+        for k, v in ROMA_DEFAULTS.items():
+            setattr(self, k, v)
+        self.gamma = 0.99
+        self.train_batch_size_per_learner = 1024
+        self.grad_clip = 0.5
+        self.grad_clip_by = "global_norm"
+        self.rollout_fragment_length = 25
+        self.min_sample_timesteps_per_iteration = 0
+        self.min_time_s_per_iteration = None
+        self.lr = None
+
+    def training(self, **kwargs) -> RoMAConfig:
+        """Accepts every key of `ROMA_DEFAULTS` plus `AlgorithmConfig.training`'s own."""
+        own = {k: kwargs.pop(k) for k in list(kwargs) if k in ROMA_DEFAULTS}
+        super().training(**kwargs)
+        for k, v in own.items():
+            if v is not NotProvided:
+                setattr(self, k, v)
+        return self
+
+    # ------------------------------------------------------------------ env facts
+    def make_probe_env(self):
+        """One env instance built as the env runners build theirs, to read its spaces."""
+        from ray.tune.registry import ENV_CREATOR, _global_registry
+
+        ctx = EnvContext(dict(self.env_config or {}), worker_index=0)
+        if isinstance(self.env, str) and _global_registry.contains(ENV_CREATOR, self.env):
+            return _global_registry.get(ENV_CREATOR, self.env)(ctx)
+        if isinstance(self.env, type):
+            return self.env(ctx)
+        raise ValueError(f"env {self.env!r} is not allowed; use a registered name (e.g. "
+                         "'finding_home', 'predator_prey') or a MultiAgentEnv class")
+
+    def roma_model_config(self, env=None) -> dict:
+        env = env or self.make_probe_env()
+        mc = env_model_config(env)
+        num_blocks = self.num_blocks if self.num_blocks is not None else len(mc["agent_types"])
+        mc.update({k: getattr(self, k) for k in (
+            "hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
+            "value_feature_dim", "block_hidden_dim", "use_id_embedding", "ensemble_heads",
+            "exploration_initial_epsilon", "exploration_final_epsilon",
+            "exploration_timesteps")})
+        mc["num_blocks"] = num_blocks
+        return mc
+
+    def initial_agent_ids(self, env=None) -> list[str]:
+        if self.is_multi_agent and self.policies:
+            return [p for p in self.policies if p != SHARED_MODULE_ID]
+        env = env or self.make_probe_env()
+        obs, _ = env.reset(seed=0)
+        return [a for a in env.possible_agents if a in obs]
+
+    # ------------------------------------------------------------------ RLlib hooks
+    def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,
+                                 **kwargs):
+        probe = self.make_probe_env()
+        mc = self.roma_model_config(probe)
+        agents = self.initial_agent_ids(probe)
+        first = probe.possible_agents[0]
+        return roma_module_spec(mc, agents, probe.observation_spaces[first],
+                                probe.action_spaces[first], inference_only)
+
+    def get_default_rl_module_spec(self):
+        # RLlib's `rl_module_spec` property asks for a single-module default; the real
+        # spec (shared + one module per agent) comes from `get_multi_rl_module_spec`.
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+        from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import (
+            RoMAAgentModule,
+        )
+
+        return RLModuleSpec(module_class=RoMAAgentModule)
+
+    def get_default_learner_class(self):
+        from rllib_roma.algorithms.roma.torch.roma_torch_learner import RoMATorchLearner
+
+        return RoMATorchLearner
+
+    def validate(self) -> None:
+        if not self.is_multi_agent:
+            agents = self.initial_agent_ids()
+            self.multi_agent(policies=set(agents) | {SHARED_MODULE_ID},
+                             policy_mapping_fn=map_agent_to_own_module,
+                             policies_to_train=None)
+        super().validate()
+        self._validate_roma()
+
+    def _validate_roma(self) -> None:
+        def positive_int(name, minimum=1):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be an int >= {minimum}")
+
+        for name in ("hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
+                     "value_feature_dim", "block_hidden_dim", "replay_capacity",
+                     "env_steps_per_cycle", "critic_updates_per_cycle", "policy_delay",
+                     "train_batch_size_per_learner"):
+            positive_int(name)
+        if self.num_blocks is not None:
+            positive_int("num_blocks")
+        for name, lo, hi in (("tau", 0.0, 1.0), ("exploration_initial_epsilon", 0.0, 1.0),
+                             ("exploration_final_epsilon", 0.0, 1.0), ("gamma", 0.0, 1.0)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not lo <= v <= hi or (name == "tau" and v == 0):
+                raise ValueError(f"{name}={v!r} is not allowed; it must be in "
+                                 f"{'(' if name == 'tau' else '['}{lo}, {hi}]")
+        for name in ("actor_lr", "critic_lr", "gumbel_temperature"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or v <= 0:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be > 0")
+        if self.reward_mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode={self.reward_mode!r} is not allowed; allowed: "
+                             f"{list(REWARD_MODES)}")
+        if self.hidden_dim % self.num_heads:
+            raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
+                             f"{self.num_heads} (multi-head attention)")
+        if self.train_batch_size_per_learner > self.replay_capacity:
+            raise ValueError(
+                f"train_batch_size_per_learner={self.train_batch_size_per_learner} is larger "
+                f"than replay_capacity={self.replay_capacity}; allowed: batch <= capacity")
+        self.roma_model_config()            # env spaces: entity tokens, Discrete actions
+
+
+class RoMA(Algorithm):
+    """RoMA: MATD3 with attention, ID embeddings and ensemble heads (paper IV–VI)."""
+
+    @classmethod
+    def get_default_config(cls) -> RoMAConfig:
+        return RoMAConfig()
+
+    def setup(self, config):
+        super().setup(config)
+        probe = self.config.make_probe_env()
+        mc = self.config.roma_model_config(probe)
+        self.roma_model_config = mc
+        self.replay = JointReplayBuffer(self.config.replay_capacity, mc["num_agent_slots"],
+                                        mc["num_tokens"], mc["token_dim"],
+                                        seed=self.config.seed)
+        self._assembler = EpisodeAssembler()
+
+    def training_step(self) -> None:
+        cfg = self.config
+        with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+            episodes, env_runner_results = synchronous_parallel_sample(
+                worker_set=self.env_runner_group, max_env_steps=cfg.env_steps_per_cycle,
+                concat=True, sample_timeout_s=cfg.sample_timeout_s,
+                _uses_new_env_runners=True, _return_metrics=True)
+        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        for episode in self._assembler.add(episodes):
+            self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
+        self.metrics.log_value("replay_rows", len(self.replay), window=1)
+
+        if len(self.replay) < max(cfg.num_steps_sampled_before_learning_starts, 1):
+            return
+        lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME),
+                                     default=0)
+        for _ in range(cfg.critic_updates_per_cycle):
+            batch = self.replay.sample(cfg.train_batch_size_per_learner)
+            ma_batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(batch)},
+                                       env_steps=cfg.train_batch_size_per_learner)
+            with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+                results = self.learner_group.update(
+                    batch=ma_batch, timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: lifetime})
+            self.metrics.aggregate(results, key=LEARNER_RESULTS)
+        with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+            # All modules, always: the shared one has no batch of its own, and a
+            # DQN-style `policies=<modules in the batch>` would never sync it.
+            self.env_runner_group.sync_weights(
+                from_worker_or_learner_group=self.learner_group, inference_only=True)
+
+    @classmethod
+    def get_default_policy_class(cls, config):
+        return None

@@ -1,0 +1,354 @@
+"""RoMA's RLModules: one ``__shared__`` module, one small module per agent, and the
+MultiRLModule that runs them together.
+
+Who owns what (each parameter exactly once, so each is in exactly one optimizer)::
+
+    __shared__ (RoMASharedModule)          green_0, red_1, ... (RoMAAgentModule)
+      policy:  token MLP, attention,         policy:  ID embedding e_i (d_e),
+               K candidate policy blocks              selector logits ζ_i (K)
+      critics: 2 × (token MLP, attention,    critic:  ID embedding e^Q_i (d_e),
+               K candidate value blocks)              selector logits ψ_i (K, both twins)
+      + target copies                        + target copies
+
+An agent module holds a plain (unregistered) reference to the shared one, set by
+`RoMAMultiRLModule.setup` and `.add_module`: registering it as a child would put the shared
+weights into every agent's parameters, optimizer, state and weight sync.
+
+The forward pass never loops over agents: `RoMAMultiRLModule` stacks every agent's
+embedding and selector into per-slot tables and runs one batched pass (see
+`roma_networks.py` for the network diagram). With ``inference_only=True`` (env runners)
+there are no critics and no targets.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.rl_module.apis import InferenceOnlyAPI
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
+from ray.rllib.core.rl_module.torch import TorchRLModule
+from torch import nn
+from torch.nn import functional as F
+
+from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+from rllib_roma.algorithms.roma.torch.roma_networks import (
+    CandidateBlocks,
+    CriticNet,
+    PolicyNet,
+    mix_policy,
+)
+
+
+def _frozen_copy(module: nn.Module) -> nn.Module:
+    target = copy.deepcopy(module)
+    for p in target.parameters():
+        p.requires_grad_(False)
+    return target
+
+
+class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
+    """Every weight that all agents share. Never mapped to an agent."""
+
+    def setup(self):
+        c = self.model_config
+        embed = c["embedding_dim"] if c["use_id_embedding"] else 0
+        blocks = c["num_blocks"] if c["ensemble_heads"] else 1   # unused if per-agent heads
+        common = dict(token_dim=c["token_dim"], num_actions=c["num_actions"],
+                      hidden=c["hidden_dim"], embed_dim=embed, heads=c["num_heads"],
+                      num_blocks=blocks, block_hidden=c["block_hidden_dim"])
+        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], **common)
+        if not c["ensemble_heads"]:
+            del self.policy.blocks
+        if not self.inference_only:
+            self.critics = nn.ModuleList(
+                [CriticNet(feature_dim=c["value_feature_dim"], **common) for _ in range(2)])
+            if not c["ensemble_heads"]:
+                for critic in self.critics:
+                    del critic.blocks
+            self.target_policy = _frozen_copy(self.policy)
+            self.target_critics = _frozen_copy(self.critics)
+            # Learner bookkeeping that must survive checkpoints: policy/target updates
+            # happen every `policy_delay`-th critic update.
+            self.register_buffer("critic_update_count", torch.zeros((), dtype=torch.long))
+
+    def get_non_inference_attributes(self) -> list[str]:
+        return ["critics", "target_policy", "target_critics", "critic_update_count"]
+
+    def _forward(self, batch, **kwargs):
+        raise ValueError(f"{SHARED_MODULE_ID!r} holds shared layers only; no agent may be "
+                         "mapped to it (use one module id per agent)")
+
+
+class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI):
+    """One agent's own parameters: ID embeddings and selectors (or heads, if not ensemble)."""
+
+    def setup(self):
+        c = self.model_config
+        d, K = c["embedding_dim"], c["num_blocks"]
+        self._shared = None                       # set by RoMAMultiRLModule (not a child)
+        if c["use_id_embedding"]:
+            self.policy_embedding = nn.Parameter(torch.randn(d))
+        if c["ensemble_heads"]:
+            self.policy_selector = nn.Parameter(torch.zeros(K))    # uniform mix at start
+        else:
+            self.policy_head = CandidateBlocks(1, c["policy_feature_dim"],
+                                               c["block_hidden_dim"], c["num_actions"])
+        if self.inference_only:
+            return
+        if c["use_id_embedding"]:
+            self.critic_embedding = nn.Parameter(torch.randn(d))
+        if c["ensemble_heads"]:
+            self.critic_selector = nn.Parameter(torch.zeros(K))
+        else:
+            self.critic_heads = nn.ModuleList(
+                [CandidateBlocks(1, c["value_feature_dim"], c["block_hidden_dim"], 1)
+                 for _ in range(2)])
+        self.target = nn.ParameterDict({
+            name: nn.Parameter(p.detach().clone(), requires_grad=False)
+            for name, p in self.named_parameters() if "." not in name})
+        if not c["ensemble_heads"]:
+            self.target_policy_head = _frozen_copy(self.policy_head)
+            self.target_critic_heads = _frozen_copy(self.critic_heads)
+
+    def get_non_inference_attributes(self) -> list[str]:
+        return ["critic_embedding", "critic_selector", "critic_heads", "target",
+                "target_policy_head", "target_critic_heads"]
+
+    def own_parameters(self, network: str) -> list[nn.Parameter]:
+        """This agent's trainable parameters of ``network`` ("policy" or "critic")."""
+        names = {"policy": ("policy_embedding", "policy_selector", "policy_head"),
+                 "critic": ("critic_embedding", "critic_selector", "critic_heads")}[network]
+        return [p for n, p in self.named_parameters()
+                if n.split(".")[0] in names]
+
+    def _forward(self, batch, **kwargs):
+        raise ValueError("an agent's RoMA module acts only through RoMAMultiRLModule, which "
+                         "gathers every agent's embedding; call the MultiRLModule")
+
+
+class RoMAMultiRLModule(MultiRLModule):
+    """Runs all agents' policies (and, on learners, critics) in single batched passes."""
+
+    def setup(self):
+        super().setup()
+        for mid in self._rl_modules:
+            self._link(mid)
+
+    def add_module(self, module_id, module, *, override=False):
+        super().add_module(module_id, module, override=override)
+        self._link(module_id)
+
+    def _link(self, module_id):
+        if module_id == SHARED_MODULE_ID:
+            for mid, m in self._rl_modules.items():
+                if mid != SHARED_MODULE_ID:
+                    object.__setattr__(m, "_shared", self._rl_modules[SHARED_MODULE_ID])
+        elif SHARED_MODULE_ID in self._rl_modules:
+            object.__setattr__(self._rl_modules[module_id], "_shared", self.shared)
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def shared(self) -> RoMASharedModule:
+        return self._rl_modules[SHARED_MODULE_ID]
+
+    @property
+    def cfg(self) -> dict:
+        return self.shared.model_config
+
+    def agent_module_ids(self) -> list[str]:
+        return [m for m in self._rl_modules if m != SHARED_MODULE_ID]
+
+    def slot_of(self, module_id: str) -> int:
+        try:
+            return self.cfg["slot_index"][module_id]
+        except KeyError:
+            raise ValueError(f"module id {module_id!r} is not an agent slot of the env; "
+                             f"allowed: the env's possible_agents") from None
+
+    def _tables(self, network: str, target: bool) -> dict[str, Any]:
+        """Per-slot tables of every agent's own parameters, built differentiably.
+
+        Returns {"embedding": (S, d_e) or None, "selector": (S, K) or None,
+        "head_rows": (S,) row into "heads" (ensemble off), "heads": stacked head weights}.
+        Slots without a module get zeros (they are never present).
+        """
+        c = self.cfg
+        mids = self.agent_module_ids()
+        S = c["num_agent_slots"]
+        device = next(self.shared.parameters()).device
+        slots = torch.tensor([self.slot_of(m) for m in mids], dtype=torch.long, device=device)
+        mods = [self._rl_modules[m] for m in mids]
+
+        def own(name):
+            if target:
+                return [m.target[name] for m in mods]
+            return [getattr(m, name) for m in mods]
+
+        out: dict[str, Any] = {"embedding": None, "selector": None}
+        if c["use_id_embedding"]:
+            rows = torch.stack(own(f"{network}_embedding"))
+            out["embedding"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
+                (slots,), rows)
+        if c["ensemble_heads"]:
+            rows = torch.stack(own(f"{network}_selector"))
+            out["selector"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
+                (slots,), rows)
+        else:
+            head_rows = torch.full((S,), 0, dtype=torch.long, device=device)
+            head_rows[slots] = torch.arange(len(mids), device=device)
+            out["head_rows"] = head_rows
+            if network == "policy":
+                heads = [(m.target_policy_head if target else m.policy_head) for m in mods]
+                out["heads"] = _stack_heads(heads)
+            else:
+                out["heads"] = [
+                    _stack_heads([(m.target_critic_heads if target else m.critic_heads)[i]
+                                  for m in mods]) for i in range(2)]
+        return out
+
+    # ------------------------------------------------------------------ policy
+    def policy_logits(self, tokens, mask, self_slot, token_slot=None, target=False):
+        """Action logits for N observers at once.
+
+        tokens (N, T, F), mask (N, T) bool, self_slot (N,) slot of each observer,
+        token_slot (T,) slot of each token column (-1 landmark; default: column j is slot
+        j for j < S). Token columns no observer can see are dropped before attention.
+        """
+        S = self.cfg["num_agent_slots"]
+        if token_slot is None:
+            cols = torch.arange(tokens.shape[1], device=tokens.device)
+            token_slot = torch.where(cols < S, cols, torch.full_like(cols, -1))
+        keep = mask.any(dim=0)
+        tokens, mask, token_slot = tokens[:, keep], mask[:, keep], token_slot[keep]
+        # Column of the observer's own token.
+        col_of_slot = torch.full((S,), -1, dtype=torch.long, device=tokens.device)
+        agent_cols = torch.nonzero(token_slot >= 0).squeeze(-1)
+        col_of_slot[token_slot[agent_cols]] = agent_cols
+        self_index = col_of_slot[self_slot]
+        if (self_index < 0).any():
+            raise ValueError("an observer's own token is masked out; its observation is "
+                             "not an entity-token observation of this env")
+        net = self.shared.target_policy if target else self.shared.policy
+        tab = self._tables("policy", target)
+        token_emb = None
+        if tab["embedding"] is not None:
+            token_emb = _lookup(tab["embedding"], token_slot).unsqueeze(0).expand(
+                tokens.shape[0], -1, -1)
+        z = net.encoder(tokens, mask, token_emb, self_index)
+        if self.cfg["ensemble_heads"]:
+            weights = F.softmax(tab["selector"][self_slot], dim=-1)
+            return mix_policy(net.blocks(z), weights)
+        block_logits = _apply_stacked(tab["heads"], z)                     # (N, M, A)
+        return block_logits[torch.arange(len(z)), tab["head_rows"][self_slot]]
+
+    # ------------------------------------------------------------------ critics
+    def critic_inputs(self, twin, tokens, mask, token_slot, agent_slot, valid, target=False):
+        """Per-agent observation features u (B, A, h) of twin ``twin`` (actions not needed)."""
+        critic = (self.shared.target_critics if target else self.shared.critics)[twin]
+        tab = self._tables("critic", target)
+        B, A = agent_slot.shape
+        u = tokens.new_zeros(B, A, critic.with_action.out_features)
+        flat = valid.nonzero(as_tuple=True)
+        tok, msk = tokens[flat], mask[flat]
+        ts = token_slot[flat[0]]                                           # (N, T)
+        self_index = (ts == agent_slot[flat].unsqueeze(-1)).float().argmax(dim=-1)
+        token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], ts)
+        u[flat] = critic.encode_observations(tok, msk, token_emb, self_index)
+        return u, tab
+
+    def critic_action_inputs(self, twin, u, actions_onehot, agent_slot, tab, target=False):
+        """x_j = f(u_j, a_j, e^Q_j) for every agent column: (B, A, h)."""
+        critic = (self.shared.target_critics if target else self.shared.critics)[twin]
+        emb = None if tab["embedding"] is None else _lookup(tab["embedding"], agent_slot)
+        return critic.agent_inputs(u, actions_onehot, emb)
+
+    def critic_values(self, twin, x, present, agent_slot, tab, target=False):
+        critic = (self.shared.target_critics if target else self.shared.critics)[twin]
+        present = _never_empty(present)
+        if self.cfg["ensemble_heads"]:
+            weights = F.softmax(_lookup(tab["selector"], agent_slot), dim=-1)
+            return critic.values(x, present, weights)
+        attended, _ = critic.attention(x, x, x, key_padding_mask=~present, need_weights=False)
+        z = critic.out(x + attended)
+        B, A, _ = z.shape
+        q = _apply_stacked(tab["heads"][twin], z.reshape(B * A, -1))      # (B*A, M, 1)
+        rows = tab["head_rows"][agent_slot.clamp_min(0)].reshape(-1)
+        return q[torch.arange(B * A), rows, 0].reshape(B, A)
+
+    # ------------------------------------------------------------------ acting
+    def _act(self, batch, explore: bool, t: int | None):
+        mids = [m for m in batch if m in self and m != SHARED_MODULE_ID]
+        if not mids:
+            return {}
+        obs = [batch[m][Columns.OBS] for m in mids]
+        sizes = [len(o["tokens"]) for o in obs]
+        tokens = torch.cat([o["tokens"] for o in obs]).float()
+        mask = torch.cat([o["mask"] for o in obs]) > 0.5
+        self_slot = torch.cat([torch.full((n,), self.slot_of(m), dtype=torch.long)
+                               for m, n in zip(mids, sizes, strict=True)]).to(tokens.device)
+        logits = self.policy_logits(tokens, mask, self_slot)
+        if explore:
+            eps = exploration_epsilon(self.cfg, t or 0)
+            sampled = torch.distributions.Categorical(logits=logits).sample()
+            uniform = torch.randint_like(sampled, logits.shape[-1])
+            actions = torch.where(torch.rand(len(sampled), device=logits.device) < eps,
+                                  uniform, sampled)
+        else:
+            actions = logits.argmax(dim=-1)
+        out = {}
+        for m, a, lg in zip(mids, actions.split(sizes), logits.split(sizes), strict=True):
+            out[m] = {Columns.ACTIONS: a, Columns.ACTION_DIST_INPUTS: lg}
+        return out
+
+    def _forward_inference(self, batch, **kwargs):
+        return self._act(batch, explore=False, t=None)
+
+    def _forward_exploration(self, batch, t=None, **kwargs):
+        return self._act(batch, explore=True, t=t)
+
+    def _forward_train(self, batch, **kwargs):
+        # The learner calls the policy/critic methods above itself (joint losses).
+        return {}
+
+    def _forward(self, batch, **kwargs):
+        return self._act(batch, explore=False, t=None)
+
+
+def exploration_epsilon(cfg: dict, t: int) -> float:
+    """Linear decay from ``initial`` to ``final`` over ``exploration_timesteps`` env steps."""
+    e0, e1, n = (cfg["exploration_initial_epsilon"], cfg["exploration_final_epsilon"],
+                 cfg["exploration_timesteps"])
+    frac = 1.0 if n <= 0 else min(1.0, max(0, t) / n)
+    return float(e0 + frac * (e1 - e0))
+
+
+def _lookup(table, slots):
+    """table (S, d) indexed by slots (any shape, -1 → zeros)."""
+    safe = slots.clamp_min(0)
+    out = table[safe]
+    return torch.where((slots >= 0).unsqueeze(-1), out, torch.zeros_like(out))
+
+
+def _never_empty(present):
+    """Attention over an all-masked row gives NaN; unmask column 0 there (its outputs are
+    discarded by the caller's masks)."""
+    empty = ~present.any(dim=-1, keepdim=True)
+    first = torch.zeros_like(present)
+    first[..., 0] = True
+    return present | (empty & first)
+
+
+def _stack_heads(heads: list[CandidateBlocks]):
+    return tuple(torch.cat([getattr(h, n) for h in heads]) for n in ("w1", "b1", "w2", "b2"))
+
+
+def _apply_stacked(weights, z):
+    w1, b1, w2, b2 = weights
+    h = F.relu(torch.einsum("ni,kih->nkh", z, w1) + b1)
+    return torch.einsum("nkh,kho->nko", h, w2) + b2
+
+
+__all__ = ["RoMAAgentModule", "RoMAMultiRLModule", "RoMASharedModule", "exploration_epsilon"]

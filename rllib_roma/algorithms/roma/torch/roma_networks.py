@@ -1,0 +1,151 @@
+"""RoMA's networks (paper IV), top to bottom, in plain torch.
+
+Policy network of agent i (paper Fig. 2b)::
+
+    O_i = entity tokens (T, F) + mask (T,)
+      │  token MLP (shared, hidden h=32)                  per token
+      │  ⊕ ID embedding e_j of token j's agent (0 for landmarks)
+      │  Linear → h
+      │  2-head self-attention over the present tokens (query: i's own token)
+      │  Linear → policy feature z_i (128), ReLU
+      ▼
+    K candidate policy blocks (shared MLPs 128→64→|A|)    π(z_i; θ^k), k = 1..K
+      │  mixed by β_i = softmax(ζ_i)  (ζ_i: agent i's K selector logits), eq. 2
+      ▼
+    log π_i = log Σ_k β_i^k softmax(π(z_i; θ^k))            → action logits of agent i
+
+Value network, one pass for all agents (paper Fig. 2a; twin copies for TD3)::
+
+    for each present agent j:  (O_j, a_j)
+      │  the same token encoder as above (own weights) → u_j (h)
+      │  ⊕ one-hot a_j ⊕ critic ID embedding e^Q_j → Linear → x_j (h), ReLU
+      ▼
+    2-head self-attention across the present agents (mask: who is present)
+      │  x_j + attn_j → Linear → value feature z_j (64), ReLU
+      ▼
+    K candidate value blocks (shared MLPs 64→64→1)         q(z_j; w^k)
+      │  mixed by α_j = softmax(ψ_j), eq. 1
+      ▼
+    q_j for every agent j at once
+
+Every weight here is shared by all agents. What is agent-specific — the ID embeddings and
+the selector logits (or, with ``ensemble_heads=False``, a whole head per agent) — is passed
+in as tensors gathered from the per-agent RLModules, so the parameter count of this file
+depends on neither the number of agents nor the capacity.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2 or last_activation:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class TokenEncoder(nn.Module):
+    """Entity tokens of one observer → one feature vector (paper IV.A–C)."""
+
+    def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int):
+        super().__init__()
+        self.token_mlp = mlp([token_dim, hidden, hidden], last_activation=True)
+        self.merge = nn.Linear(hidden + embed_dim, hidden)
+        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.out = mlp([hidden, out_dim], last_activation=True)
+
+    def forward(self, tokens, mask, token_embeddings, self_index):
+        """tokens (N, T, F), mask (N, T) bool, token_embeddings (N, T, d_e) or None,
+        self_index (N,) → (N, out_dim)."""
+        h = self.token_mlp(tokens)
+        if token_embeddings is not None:
+            h = torch.cat([h, token_embeddings], dim=-1)
+        h = F.relu(self.merge(h))
+        rows = torch.arange(h.shape[0], device=h.device)
+        own = h[rows, self_index].unsqueeze(1)                         # (N, 1, h)
+        # One attention layer read at the observer's own token: computing only that query
+        # row is exactly the self-attention output there, at O(T) instead of O(T²).
+        attended, _ = self.attention(own, h, h, key_padding_mask=~mask, need_weights=False)
+        return self.out((own + attended).squeeze(1))
+
+
+class CandidateBlocks(nn.Module):
+    """K MLPs ``in → hidden → out`` evaluated at once (batched weights): (N, in) → (N, K, out)."""
+
+    def __init__(self, num_blocks: int, in_dim: int, hidden: int, out_dim: int):
+        super().__init__()
+        self.w1 = nn.Parameter(torch.empty(num_blocks, in_dim, hidden))
+        self.b1 = nn.Parameter(torch.zeros(num_blocks, hidden))
+        self.w2 = nn.Parameter(torch.empty(num_blocks, hidden, out_dim))
+        self.b2 = nn.Parameter(torch.zeros(num_blocks, out_dim))
+        for w in (self.w1, self.w2):               # nn.Linear's default init, per block
+            for k in range(num_blocks):
+                nn.init.kaiming_uniform_(w.data[k].T, a=5 ** 0.5)
+
+    def forward(self, z):
+        h = F.relu(torch.einsum("ni,kih->nkh", z, self.w1) + self.b1)
+        return torch.einsum("nkh,kho->nko", h, self.w2) + self.b2
+
+
+def mix_policy(block_logits, block_weights):
+    """log Σ_k β^k softmax(l^k): the mixture of the K candidate policies, as logits.
+
+    block_logits (N, K, A), block_weights (N, K) summing to 1 → (N, A).
+    """
+    log_w = torch.log(block_weights.clamp_min(1e-12)).unsqueeze(-1)
+    return torch.logsumexp(log_w + F.log_softmax(block_logits, dim=-1), dim=1)
+
+
+def mix_values(block_values, block_weights):
+    """Σ_k α^k q^k: (N, K, 1), (N, K) → (N,)."""
+    return (block_values.squeeze(-1) * block_weights).sum(dim=-1)
+
+
+class PolicyNet(nn.Module):
+    def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
+                 num_blocks, block_hidden):
+        super().__init__()
+        self.encoder = TokenEncoder(token_dim, hidden, embed_dim, feature_dim, heads)
+        self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, num_actions)
+
+    def forward(self, tokens, mask, token_embeddings, self_index, block_weights):
+        z = self.encoder(tokens, mask, token_embeddings, self_index)
+        return mix_policy(self.blocks(z), block_weights)
+
+
+class CriticNet(nn.Module):
+    """One of the twin centralized critics: every agent's Q in one pass."""
+
+    def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
+                 num_blocks, block_hidden):
+        super().__init__()
+        self.encoder = TokenEncoder(token_dim, hidden, embed_dim, hidden, heads)
+        self.with_action = nn.Linear(hidden + num_actions + embed_dim, hidden)
+        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.out = mlp([hidden, feature_dim], last_activation=True)
+        self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, 1)
+
+    def encode_observations(self, tokens, mask, token_embeddings, self_index):
+        """Per-agent observation features u_j; independent of actions, so the actor loss
+        can reuse them for every agent's replaced action."""
+        return self.encoder(tokens, mask, token_embeddings, self_index)
+
+    def agent_inputs(self, u, actions_onehot, agent_embeddings):
+        """x_j from u_j, a_j and e^Q_j: (..., h), (..., |A|), (..., d_e) or None."""
+        parts = [u, actions_onehot] + ([agent_embeddings] if agent_embeddings is not None
+                                       else [])
+        return F.relu(self.with_action(torch.cat(parts, dim=-1)))
+
+    def values(self, x, present, block_weights):
+        """x (B, A, h), present (B, A) bool, block_weights (B, A, K) → q (B, A)."""
+        attended, _ = self.attention(x, x, x, key_padding_mask=~present, need_weights=False)
+        z = self.out(x + attended)
+        B, A, _ = z.shape
+        q = mix_values(self.blocks(z.reshape(B * A, -1)), block_weights.reshape(B * A, -1))
+        return q.reshape(B, A)

@@ -1,0 +1,199 @@
+"""RoMA's MATD3 losses on joint batches, in torch (paper III.C, VI.B).
+
+Per update (one batch of joint rows, every present agent side by side):
+
+* critics: y_i = r_i + γ · min_{twin} Q'_i(O', a'), with a'_j a hard Gumbel-softmax sample of
+  agent j's *target* policy (target policy smoothing for discrete actions), no bootstrap for
+  agents that left; loss Σ_twin mean_i (Q_i(O, a) − y_i)²;
+* every ``policy_delay``-th update also the policies: for each agent i, its action is
+  replaced by a straight-through Gumbel-softmax sample of its policy, all other agents keep
+  the replayed actions (MADDPG's per-agent gradient), loss −mean_i Q1_i + reg · mean(logits²);
+  then Polyak-averaged targets (τ).
+
+Gradients: the critic loss is differentiated w.r.t. critic parameters only and the actor
+loss w.r.t. policy parameters only (`torch.autograd.grad`), so no `.grad` is ever left on a
+parameter that should not move, and an optimizer whose parameters got no gradient does
+not step (Adam skips parameters whose grad is None; its moments stay put).
+"""
+
+from __future__ import annotations
+
+import torch
+from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from torch.nn import functional as F
+
+from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+from rllib_roma.algorithms.roma.roma_learner import (
+    ACTOR_LOSS_KEY,
+    CRITIC_LOSS_KEY,
+    Q_MEAN_KEY,
+    TARGET_MEAN_KEY,
+    RoMALearner,
+)
+
+NETWORKS = ("policy", "critic")
+
+
+class RoMATorchLearner(RoMALearner, TorchLearner):
+    # ------------------------------------------------------------------ optimizers
+    def configure_optimizers_for_module(self, module_id, config=None):
+        """Two optimizers per module, "policy" and "critic": each parameter in exactly one."""
+        config = config or self.config
+        module = self.module[module_id]
+        if module_id == SHARED_MODULE_ID:
+            groups = {"policy": list(module.policy.parameters()),
+                      "critic": list(module.critics.parameters())}
+        else:
+            groups = {n: module.own_parameters(n) for n in NETWORKS}
+        for name, params in groups.items():
+            if not params:
+                continue
+            lr = config.actor_lr if name == "policy" else config.critic_lr
+            self.register_optimizer(module_id=module_id, optimizer_name=name,
+                                    optimizer=torch.optim.Adam(params, lr=lr), params=params,
+                                    lr_or_lr_schedule=lr)
+
+    def trainable_parameters(self, network: str):
+        """(ref, param) of every parameter of ``network`` that may move now."""
+        out = []
+        for module_id, names in self._module_optimizers.items():
+            full = f"{module_id}_{network}"     # RLlib prefixes the name with the module id
+            if full not in names:
+                continue
+            optim = self._named_optimizers[full]
+            for ref in self._optimizer_parameters[optim]:
+                p = self._params[ref]
+                if p.requires_grad:
+                    out.append((ref, p))
+        return out
+
+    # ------------------------------------------------------------------ losses
+    def compute_losses(self, *, fwd_out, batch, **kwargs):
+        b = batch[SHARED_MODULE_ID]
+        m, cfg = self.module, self.config
+        shared = m.shared
+        n_actions = m.cfg["num_actions"]
+        slot = b["agent_slot"].long()
+        valid = slot >= 0
+        tok, msk = b["obs_tokens"].float(), b["obs_mask"].bool()
+        ntok, nmsk = b["next_tokens"].float(), b["next_mask"].bool()
+        token_slot = b["token_slot"].long()
+        actions = b["actions"].long().clamp_min(0)
+        rewards = self._rewards(b["rewards"].float(), slot, valid)
+        next_valid = valid & b["next_present"].bool()
+        bootstrap = next_valid & ~b["terminated"].bool()
+
+        # ---- TD target (no grad)
+        with torch.no_grad():
+            a_next = torch.zeros(*slot.shape, n_actions, device=tok.device)
+            flat = next_valid.nonzero(as_tuple=True)
+            if len(flat[0]):
+                logits = m.policy_logits(ntok[flat], nmsk[flat], slot[flat],
+                                         token_slot=token_slot[0], target=True)
+                a_next[flat] = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
+            q_next = torch.stack([self._q(twin, ntok, nmsk, token_slot, slot, next_valid,
+                                          a_next, target=True) for twin in range(2)]).min(0)[0]
+            y = rewards + cfg.gamma * torch.where(bootstrap, q_next, torch.zeros_like(q_next))
+
+        # ---- critics
+        onehot = F.one_hot(actions, n_actions).float()
+        qs = [self._q(twin, tok, msk, token_slot, slot, valid, onehot) for twin in range(2)]
+        critic_loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
+
+        # ---- policies, every policy_delay-th critic update
+        self._actor_step = int(shared.critic_update_count.item() + 1) % cfg.policy_delay == 0
+        actor_loss = None
+        if self._actor_step:
+            actor_loss = self._actor_loss(tok, msk, token_slot, slot, valid, onehot)
+
+        self._loss_parts = {"critic": critic_loss, "policy": actor_loss}
+        self.metrics.log_value((SHARED_MODULE_ID, CRITIC_LOSS_KEY), critic_loss.detach(),
+                               window=1)
+        self.metrics.log_value((SHARED_MODULE_ID, Q_MEAN_KEY), qs[0][valid].mean().detach(),
+                               window=1)
+        self.metrics.log_value((SHARED_MODULE_ID, TARGET_MEAN_KEY), y[valid].mean(), window=1)
+        if actor_loss is not None:
+            self.metrics.log_value((SHARED_MODULE_ID, ACTOR_LOSS_KEY), actor_loss.detach(),
+                                   window=1)
+        total = critic_loss + (actor_loss if actor_loss is not None else 0.0)
+        return {SHARED_MODULE_ID: total}
+
+    def _q(self, twin, tokens, mask, token_slot, slot, present, actions_onehot, target=False):
+        m = self.module
+        u, tab = m.critic_inputs(twin, tokens, mask, token_slot, slot, present, target=target)
+        x = m.critic_action_inputs(twin, u, actions_onehot, slot, tab, target=target)
+        return m.critic_values(twin, x, present, slot, tab, target=target)
+
+    def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot):
+        m, cfg = self.module, self.config
+        B, A = slot.shape
+        flat = valid.nonzero(as_tuple=True)
+        logits = m.policy_logits(tok[flat], msk[flat], slot[flat], token_slot=token_slot[0])
+        a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)   # ST
+        actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
+        with torch.no_grad():
+            u, tab = m.critic_inputs(0, tok, msk, token_slot, slot, valid)
+            x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
+        x_pi = m.critic_action_inputs(0, u, actions_pi, slot, tab)
+        # Replica r: agent r acts with its policy, every other agent as replayed.
+        eye = torch.eye(A, dtype=torch.bool, device=tok.device)[None, :, :, None]
+        x = torch.where(eye, x_pi[:, None], x_replay[:, None]).reshape(B * A, A, -1)
+        q = m.critic_values(0, x, valid.repeat_interleave(A, dim=0),
+                            slot.repeat_interleave(A, dim=0), tab).reshape(B, A, A)
+        q_own = q.diagonal(dim1=1, dim2=2)                                    # (B, A)
+        return -q_own[valid].mean() + cfg.policy_regularization * (logits ** 2).mean()
+
+    def _rewards(self, rewards, slot, valid):
+        """``reward_mode``: each agent's own reward, its team's mean, or the global mean."""
+        mode = self.config.reward_mode
+        r = torch.where(valid, rewards, torch.zeros_like(rewards))
+        if mode == "own":
+            return r
+        if mode == "global":
+            mean = r.sum(1, keepdim=True) / valid.sum(1, keepdim=True).clamp_min(1)
+            return mean.expand_as(r)
+        types = torch.tensor(self.module.cfg["slot_types"], device=r.device)[slot.clamp_min(0)]
+        onehot = F.one_hot(types, len(self.module.cfg["agent_types"])).float() \
+            * valid.unsqueeze(-1)
+        team_sum = (onehot * r.unsqueeze(-1)).sum(1)                      # (B, n_types)
+        team_mean = team_sum / onehot.sum(1).clamp_min(1)
+        return (onehot * team_mean.unsqueeze(1)).sum(-1)
+
+    # ------------------------------------------------------------------ gradients
+    def compute_gradients(self, loss_per_module, **kwargs):
+        for optim in self._optimizer_parameters:
+            optim.zero_grad(set_to_none=True)
+        grads = {}
+        for network, loss in self._loss_parts.items():
+            params = self.trainable_parameters(network) if loss is not None else []
+            if not params or not loss.requires_grad:
+                continue
+            gs = torch.autograd.grad(loss, [p for _, p in params], allow_unused=True)
+            grads.update({ref: g for (ref, _), g in zip(params, gs, strict=True)
+                          if g is not None})
+        return grads
+
+    # ------------------------------------------------------------------ targets
+    def after_gradient_based_update(self, *, timesteps):
+        super().after_gradient_based_update(timesteps=timesteps)
+        shared = self.module.shared
+        shared.critic_update_count += 1
+        if getattr(self, "_actor_step", False):
+            self.update_targets(self.config.tau)
+
+    @torch.no_grad()
+    def update_targets(self, tau: float) -> None:
+        """Polyak: target ← (1 − τ)·target + τ·online, for shared and per-agent weights."""
+        m = self.module
+        pairs = [(m.shared.policy, m.shared.target_policy),
+                 (m.shared.critics, m.shared.target_critics)]
+        for mid in m.agent_module_ids():
+            a = m[mid]
+            for name, t in a.target.items():
+                t.lerp_(getattr(a, name), tau)
+            if hasattr(a, "policy_head"):
+                pairs += [(a.policy_head, a.target_policy_head),
+                          (a.critic_heads, a.target_critic_heads)]
+        for online, target in pairs:
+            for p, t in zip(online.parameters(), target.parameters(), strict=True):
+                t.lerp_(p, tau)
