@@ -72,6 +72,8 @@ def env_model_config(env) -> dict:
         "slot_index": {a: i for i, a in enumerate(possible)},
         "agent_types": types,
         "slot_types": [types.index(agent_type(env, a)) for a in possible],
+        # Token feature that flags the observer's own token (rllib_roma.envs.tokens).
+        "is_self_feature": 4,
     }
 
 

@@ -5,9 +5,13 @@ concatenated by episode id until the episode is done, then every env step become
 holding each agent that acted in it. Waiting for the end costs at most one episode (25
 steps) of delay, and avoids reasoning about lookback buffers in half-episodes.
 
-Bootstrapping: RLlib marks *every* agent terminated once some agents terminated and the
-rest were truncated (`env/multi_agent_episode.py:416` and `:457`), so a transition is
-terminal only if the agent is terminated **and not** truncated.
+Bootstrapping: RLlib's flags cannot be trusted for this. It marks *every* agent terminated
+once some terminated and the rest were truncated (`env/multi_agent_episode.py:416`, `:457`),
+and after `concat_episode` of chunks every agent of a time-limited episode reads
+``is_terminated=True, is_truncated=False`` (checked on 2.60). Our envs say it explicitly:
+an agent that leaves (removed, scheduled or dropped out) has ``infos[agent]["left"]`` on its
+final step; only those transitions are terminal. For other envs: an agent whose episode
+ended before the episode's last step with ``is_terminated`` is terminal.
 """
 
 from __future__ import annotations
@@ -16,6 +20,9 @@ from collections import defaultdict
 
 import numpy as np
 from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
+
+#: Info key our envs set on an agent's last step when it leaves (`envs/base.py`).
+DEPARTURE_INFO_KEY = "left"
 
 
 class EpisodeAssembler:
@@ -57,8 +64,8 @@ def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> l
         obs = sa.get_observations()
         tokens, mask = np.asarray(obs["tokens"]), np.asarray(obs["mask"]) > 0.5
         rewards = np.asarray(sa.get_rewards(), np.float32)
-        terminal = bool(sa.is_terminated and not sa.is_truncated)
         env_steps = _agent_env_steps(episode, aid, n)
+        terminal = _left(sa, ended_early=env_steps[-1] < len(episode) - 1)
         for k in range(n):
             last = k == n - 1
             per_step[env_steps[k]].append((
@@ -79,6 +86,14 @@ def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> l
             "next_present": np.array([c[8] for c in cols], bool),
         })
     return rows
+
+
+def _left(sa, ended_early: bool) -> bool:
+    infos = sa.get_infos()
+    last = infos[-1] if len(infos) else {}
+    if isinstance(last, dict) and DEPARTURE_INFO_KEY in last:
+        return True
+    return bool(ended_early and sa.is_terminated)
 
 
 def _agent_env_steps(episode: MultiAgentEpisode, aid: str, n: int) -> list[int]:

@@ -6,8 +6,9 @@ Who owns what (each parameter exactly once, so each is in exactly one optimizer)
     __shared__ (RoMASharedModule)          green_0, red_1, ... (RoMAAgentModule)
       policy:  token MLP, attention,         policy:  ID embedding e_i (d_e),
                K candidate policy blocks              selector logits ζ_i (K)
-      critics: 2 × (token MLP, attention,    critic:  ID embedding e^Q_i (d_e),
-               K candidate value blocks)              selector logits ψ_i (K, both twins)
+      critic:  token MLP, attention (obs),   critic:  ID embedding e^Q_i (d_e),
+               2 twins × (action merge,               selector logits ψ_i (K, both twins)
+               agent attention, K value blocks)
       + target copies                        + target copies
 
 An agent module holds a plain (unregistered) reference to the shared one, set by
@@ -38,6 +39,7 @@ from rllib_roma.algorithms.roma.torch.roma_networks import (
     CandidateBlocks,
     CriticNet,
     PolicyNet,
+    TokenEncoder,
     mix_policy,
 )
 
@@ -63,19 +65,27 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
         if not c["ensemble_heads"]:
             del self.policy.blocks
         if not self.inference_only:
+            self.critic_encoder = TokenEncoder(c["token_dim"], c["hidden_dim"], embed,
+                                               c["hidden_dim"], c["num_heads"])
+            twin = {k: v for k, v in common.items() if k != "token_dim"}
             self.critics = nn.ModuleList(
-                [CriticNet(feature_dim=c["value_feature_dim"], **common) for _ in range(2)])
+                [CriticNet(feature_dim=c["value_feature_dim"], **twin) for _ in range(2)])
             if not c["ensemble_heads"]:
                 for critic in self.critics:
                     del critic.blocks
             self.target_policy = _frozen_copy(self.policy)
+            self.target_critic_encoder = _frozen_copy(self.critic_encoder)
             self.target_critics = _frozen_copy(self.critics)
             # Learner bookkeeping that must survive checkpoints: policy/target updates
             # happen every `policy_delay`-th critic update.
             self.register_buffer("critic_update_count", torch.zeros((), dtype=torch.long))
 
     def get_non_inference_attributes(self) -> list[str]:
-        return ["critics", "target_policy", "target_critics", "critic_update_count"]
+        return ["critic_encoder", "critics", "target_policy", "target_critic_encoder",
+                "target_critics", "critic_update_count"]
+
+    def critic_parameters(self) -> list[nn.Parameter]:
+        return list(self.critic_encoder.parameters()) + list(self.critics.parameters())
 
     def _forward(self, batch, **kwargs):
         raise ValueError(f"{SHARED_MODULE_ID!r} holds shared layers only; no agent may be "
@@ -245,18 +255,21 @@ class RoMAMultiRLModule(MultiRLModule):
         return block_logits[torch.arange(len(z)), tab["head_rows"][self_slot]]
 
     # ------------------------------------------------------------------ critics
-    def critic_inputs(self, twin, tokens, mask, token_slot, agent_slot, valid, target=False):
-        """Per-agent observation features u (B, A, h) of twin ``twin`` (actions not needed)."""
-        critic = (self.shared.target_critics if target else self.shared.critics)[twin]
+    def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, target=False):
+        """Per-agent observation features u (B, A, h), shared by both twins (actions not
+        needed), and the per-slot critic tables."""
+        encoder = self.shared.target_critic_encoder if target else self.shared.critic_encoder
         tab = self._tables("critic", target)
         B, A = agent_slot.shape
-        u = tokens.new_zeros(B, A, critic.with_action.out_features)
+        u = tokens.new_zeros(B, A, encoder.out[0].out_features)
         flat = valid.nonzero(as_tuple=True)
         tok, msk = tokens[flat], mask[flat]
         ts = token_slot[flat[0]]                                           # (N, T)
-        self_index = (ts == agent_slot[flat].unsqueeze(-1)).float().argmax(dim=-1)
+        # The observer's own token is the one flagged is_self: u_j is a function of O_j
+        # alone, so swapping two agents' (O, a) only matters through their ID embeddings.
+        self_index = (tok[..., self.cfg["is_self_feature"]] * msk).argmax(dim=-1)
         token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], ts)
-        u[flat] = critic.encode_observations(tok, msk, token_emb, self_index)
+        u[flat] = encoder(tok, msk, token_emb, self_index)
         return u, tab
 
     def critic_action_inputs(self, twin, u, actions_onehot, agent_slot, tab, target=False):

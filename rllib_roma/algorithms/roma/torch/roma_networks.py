@@ -14,11 +14,11 @@ Policy network of agent i (paper Fig. 2b)::
       ▼
     log π_i = log Σ_k β_i^k softmax(π(z_i; θ^k))            → action logits of agent i
 
-Value network, one pass for all agents (paper Fig. 2a; twin copies for TD3)::
+Value network, one pass for all agents (paper Fig. 2a; twin heads for TD3)::
 
     for each present agent j:  (O_j, a_j)
-      │  the same token encoder as above (own weights) → u_j (h)
-      │  ⊕ one-hot a_j ⊕ critic ID embedding e^Q_j → Linear → x_j (h), ReLU
+      │  a token encoder like the policy's (own weights, shared by both twins) → u_j (h)
+      │  ⊕ one-hot a_j ⊕ critic ID embedding e^Q_j → Linear → x_j (h), ReLU   [per twin]
       ▼
     2-head self-attention across the present agents (mask: who is present)
       │  x_j + attn_j → Linear → value feature z_j (64), ReLU
@@ -120,21 +120,20 @@ class PolicyNet(nn.Module):
 
 
 class CriticNet(nn.Module):
-    """One of the twin centralized critics: every agent's Q in one pass."""
+    """One of the twin centralized critics: every agent's Q in one pass.
 
-    def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
-                 num_blocks, block_hidden):
+    Its input u_j comes from `TokenEncoder` (the observation part), which both twins
+    share, as pixel-based TD3/SAC share their encoder: the twins still differ in
+    everything from the action on, and observation encoding is the costly part.
+    """
+
+    def __init__(self, num_actions, hidden, embed_dim, feature_dim, heads, num_blocks,
+                 block_hidden):
         super().__init__()
-        self.encoder = TokenEncoder(token_dim, hidden, embed_dim, hidden, heads)
         self.with_action = nn.Linear(hidden + num_actions + embed_dim, hidden)
         self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
         self.out = mlp([hidden, feature_dim], last_activation=True)
         self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, 1)
-
-    def encode_observations(self, tokens, mask, token_embeddings, self_index):
-        """Per-agent observation features u_j; independent of actions, so the actor loss
-        can reuse them for every agent's replaced action."""
-        return self.encoder(tokens, mask, token_embeddings, self_index)
 
     def agent_inputs(self, u, actions_onehot, agent_embeddings):
         """x_j from u_j, a_j and e^Q_j: (..., h), (..., |A|), (..., d_e) or None."""

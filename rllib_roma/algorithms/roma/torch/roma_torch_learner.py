@@ -42,7 +42,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         module = self.module[module_id]
         if module_id == SHARED_MODULE_ID:
             groups = {"policy": list(module.policy.parameters()),
-                      "critic": list(module.critics.parameters())}
+                      "critic": module.critic_parameters()}
         else:
             groups = {n: module.own_parameters(n) for n in NETWORKS}
         for name, params in groups.items():
@@ -76,35 +76,23 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         slot = b["agent_slot"].long()
         valid = slot >= 0
         tok, msk = b["obs_tokens"].float(), b["obs_mask"].bool()
-        ntok, nmsk = b["next_tokens"].float(), b["next_mask"].bool()
         token_slot = b["token_slot"].long()
         actions = b["actions"].long().clamp_min(0)
-        rewards = self._rewards(b["rewards"].float(), slot, valid)
-        next_valid = valid & b["next_present"].bool()
-        bootstrap = next_valid & ~b["terminated"].bool()
 
-        # ---- TD target (no grad)
-        with torch.no_grad():
-            a_next = torch.zeros(*slot.shape, n_actions, device=tok.device)
-            flat = next_valid.nonzero(as_tuple=True)
-            if len(flat[0]):
-                logits = m.policy_logits(ntok[flat], nmsk[flat], slot[flat],
-                                         token_slot=token_slot[0], target=True)
-                a_next[flat] = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
-            q_next = torch.stack([self._q(twin, ntok, nmsk, token_slot, slot, next_valid,
-                                          a_next, target=True) for twin in range(2)]).min(0)[0]
-            y = rewards + cfg.gamma * torch.where(bootstrap, q_next, torch.zeros_like(q_next))
+        y = self.td_targets(b)
 
         # ---- critics
         onehot = F.one_hot(actions, n_actions).float()
-        qs = [self._q(twin, tok, msk, token_slot, slot, valid, onehot) for twin in range(2)]
+        u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid)
+        qs = [self._q(twin, u, tab, slot, valid, onehot) for twin in range(2)]
         critic_loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
 
         # ---- policies, every policy_delay-th critic update
         self._actor_step = int(shared.critic_update_count.item() + 1) % cfg.policy_delay == 0
         actor_loss = None
         if self._actor_step:
-            actor_loss = self._actor_loss(tok, msk, token_slot, slot, valid, onehot)
+            actor_loss = self._actor_loss(tok, msk, token_slot, slot, valid, onehot,
+                                          u.detach(), tab)
 
         self._loss_parts = {"critic": critic_loss, "policy": actor_loss}
         self.metrics.log_value((SHARED_MODULE_ID, CRITIC_LOSS_KEY), critic_loss.detach(),
@@ -118,21 +106,45 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         total = critic_loss + (actor_loss if actor_loss is not None else 0.0)
         return {SHARED_MODULE_ID: total}
 
-    def _q(self, twin, tokens, mask, token_slot, slot, present, actions_onehot, target=False):
+    @torch.no_grad()
+    def td_targets(self, b):
+        """y_i = r_i + γ · min_twin Q'_i(O', a') for agents still present after the step
+        (a'_j: hard Gumbel-softmax sample of j's target policy), y_i = r_i otherwise."""
+        m, cfg = self.module, self.config
+        slot = b["agent_slot"].long()
+        valid = slot >= 0
+        ntok, nmsk = b["next_tokens"].float(), b["next_mask"].bool()
+        token_slot = b["token_slot"].long()
+        rewards = self._rewards(b["rewards"].float(), slot, valid)
+        next_valid = valid & b["next_present"].bool()
+        bootstrap = next_valid & ~b["terminated"].bool()
+        a_next = torch.zeros(*slot.shape, m.cfg["num_actions"], device=ntok.device)
+        flat = next_valid.nonzero(as_tuple=True)
+        if len(flat[0]):
+            logits = m.policy_logits(ntok[flat], nmsk[flat], slot[flat],
+                                     token_slot=token_slot[0], target=True)
+            a_next[flat] = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
+        u_next, tab_next = m.critic_inputs(ntok, nmsk, token_slot, slot, next_valid,
+                                           target=True)
+        q_next = torch.stack([self._q(twin, u_next, tab_next, slot, next_valid, a_next,
+                                      target=True) for twin in range(2)]).min(0)[0]
+        return rewards + cfg.gamma * torch.where(bootstrap, q_next, torch.zeros_like(q_next))
+
+    def _q(self, twin, u, tab, slot, present, actions_onehot, target=False):
         m = self.module
-        u, tab = m.critic_inputs(twin, tokens, mask, token_slot, slot, present, target=target)
         x = m.critic_action_inputs(twin, u, actions_onehot, slot, tab, target=target)
         return m.critic_values(twin, x, present, slot, tab, target=target)
 
-    def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot):
+    def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot, u, tab):
+        """u: the critic's observation features (detached); tab: its per-slot tables."""
         m, cfg = self.module, self.config
         B, A = slot.shape
+        tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
         flat = valid.nonzero(as_tuple=True)
         logits = m.policy_logits(tok[flat], msk[flat], slot[flat], token_slot=token_slot[0])
         a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)   # ST
         actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
         with torch.no_grad():
-            u, tab = m.critic_inputs(0, tok, msk, token_slot, slot, valid)
             x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
         x_pi = m.critic_action_inputs(0, u, actions_pi, slot, tab)
         # Replica r: agent r acts with its policy, every other agent as replayed.
@@ -186,6 +198,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         """Polyak: target ← (1 − τ)·target + τ·online, for shared and per-agent weights."""
         m = self.module
         pairs = [(m.shared.policy, m.shared.target_policy),
+                 (m.shared.critic_encoder, m.shared.target_critic_encoder),
                  (m.shared.critics, m.shared.target_critics)]
         for mid in m.agent_module_ids():
             a = m[mid]
@@ -197,3 +210,11 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         for online, target in pairs:
             for p, t in zip(online.parameters(), target.parameters(), strict=True):
                 t.lerp_(p, tau)
+
+
+def _detached(value):
+    if isinstance(value, torch.Tensor):
+        return value.detach()
+    if isinstance(value, (list, tuple)):
+        return type(value)(_detached(v) for v in value)
+    return value

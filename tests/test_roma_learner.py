@@ -1,0 +1,119 @@
+"""RoMA's learner: ownership, optimizer stepping, clipping and the TD3 target by hand."""
+
+import numpy as np
+import pytest
+import torch
+
+from rllib_roma import SHARED_MODULE_ID, RoMAConfig
+
+from roma_helpers import TINY
+
+
+@pytest.fixture(scope="module")
+def algo(ray_session):
+    cfg = (RoMAConfig().environment("finding_home", env_config={"num_green": 2, "num_red": 2})
+           .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+           .training(train_batch_size_per_learner=32, num_steps_sampled_before_learning_starts=150,
+                     critic_updates_per_cycle=2, policy_delay=2, env_steps_per_cycle=50,
+                     **TINY)
+           .debugging(seed=0))
+    a = cfg.build_algo()
+    yield a
+    a.stop()
+
+
+def test_every_parameter_is_in_exactly_one_optimizer(algo):
+    learner = algo.learner_group._learner
+    seen = {}
+    for optim, refs in learner._optimizer_parameters.items():
+        for ref in refs:
+            seen[id(learner._params[ref])] = seen.get(id(learner._params[ref]), 0) + 1
+    trainable = [p for mid in learner.module.keys() for p in learner.module[mid].parameters()
+                 if p.requires_grad]
+    assert all(seen.get(id(p)) == 1 for p in trainable)
+    assert len(seen) == len({id(p) for p in trainable})
+    # Target copies are in no optimizer.
+    targets = list(learner.module[SHARED_MODULE_ID].target_critics.parameters())
+    assert not any(id(p) in seen for p in targets)
+
+
+def test_each_shared_parameter_steps_once_per_update(algo):
+    learner = algo.learner_group._learner
+    shared = learner.module[SHARED_MODULE_ID]
+    while len(algo.replay) < 150:
+        algo.train()
+    before = shared.critic_update_count.item()
+    algo.train()                               # 2 critic updates, 1 policy update
+    updates = shared.critic_update_count.item() - before
+    assert updates == 2
+    total = shared.critic_update_count.item()
+
+    def steps(optim_name, params):
+        optim = learner._named_optimizers[optim_name]
+        return {int(optim.state[p]["step"]) for p in params}
+
+    assert steps(f"{SHARED_MODULE_ID}_critic", shared.critic_parameters()) == {total}
+    assert steps(f"{SHARED_MODULE_ID}_policy", list(shared.policy.parameters())) == \
+        {total // 2}
+    agent = learner.module["red_0"]
+    assert steps("red_0_critic", agent.own_parameters("critic")) == {total}
+    assert steps("red_0_policy", agent.own_parameters("policy")) == {total // 2}
+
+
+def test_gradient_clipping_applies_to_the_shared_module(algo):
+    learner = algo.learner_group._learner
+    shared = learner.module[SHARED_MODULE_ID]
+    grads = {learner.get_param_ref(p): torch.full_like(p, 100.0)
+             for p in shared.critic_parameters()}
+    clipped = learner.postprocess_gradients(grads)
+    norm = torch.sqrt(sum((g ** 2).sum() for g in clipped.values()))
+    assert norm.item() == pytest.approx(algo.config.grad_clip, rel=1e-4)
+
+
+def test_td3_target_by_hand(algo):
+    learner = algo.learner_group._learner
+    while len(algo.replay) < 8:
+        algo.train()
+    b = algo.replay.sample(4)
+    b["rewards"][:] = np.array([[1.0, 2.0, 3.0, 4.0]] * 4)
+    b["terminated"][:] = False
+    b["next_present"][:] = True
+    b["terminated"][0, 1] = True                 # left: no bootstrap
+    b["next_present"][0, 1] = False
+    b["terminated"][2, 3] = True
+    b["next_present"][2, 3] = False
+    batch = {k: torch.as_tensor(v) for k, v in b.items()}
+    shared = learner.module[SHARED_MODULE_ID]
+    saved = {k: v.clone() for k, v in shared.target_critics.state_dict().items()}
+    with torch.no_grad():       # target twins output exactly 2.0 and 3.0, whatever the input
+        for twin, value in zip(shared.target_critics, (2.0, 3.0), strict=True):
+            twin.blocks.w2.zero_()
+            twin.blocks.b2.fill_(value)
+    try:
+        y = learner.td_targets(batch).numpy()
+    finally:
+        shared.target_critics.load_state_dict(saved)
+    gamma = algo.config.gamma
+    expected = np.array([[1.0, 2.0, 3.0, 4.0]] * 4) + gamma * 2.0     # min(2, 3) = 2
+    expected[0, 1] = 2.0
+    expected[2, 3] = 4.0
+    valid = b["agent_slot"] >= 0
+    np.testing.assert_allclose(y[valid], expected[valid], rtol=1e-6)
+
+
+@pytest.mark.parametrize("mode,expected", [
+    ("own", [1.0, 2.0, 3.0, 4.0]),
+    ("team", [1.5, 1.5, 3.5, 3.5]),            # green_0, green_1 | red_0, red_1
+    ("global", [2.5, 2.5, 2.5, 2.5]),
+])
+def test_reward_modes(algo, mode, expected):
+    learner = algo.learner_group._learner
+    slot = torch.tensor([[0, 1, 8, 9]])
+    r = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
+    old = learner.config.reward_mode
+    object.__setattr__(learner.config, "reward_mode", mode)
+    try:
+        out = learner._rewards(r, slot, slot >= 0)
+    finally:
+        object.__setattr__(learner.config, "reward_mode", old)
+    torch.testing.assert_close(out, torch.tensor([expected]))
