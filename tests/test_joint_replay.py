@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
+from roma_helpers import TINY
 
 from rllib_roma import RoMAConfig
 from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
 from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
-
-from roma_helpers import TINY
 
 
 def _runner(env_config):

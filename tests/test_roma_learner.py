@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 import torch
+from roma_helpers import TINY
 
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
-
-from roma_helpers import TINY
 
 
 @pytest.fixture(scope="module")

@@ -2,10 +2,9 @@
 
 import pytest
 import torch
+from roma_helpers import TINY, all_q, build_module, joint_batch
 
 from rllib_roma import SHARED_MODULE_ID
-
-from roma_helpers import TINY, all_q, build_module, joint_batch
 
 
 def _count(module):

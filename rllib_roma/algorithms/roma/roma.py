@@ -81,7 +81,7 @@ class RoMAConfig(AlgorithmConfig):
         self.train_batch_size_per_learner = 1024
         self.grad_clip = 0.5
         self.grad_clip_by = "global_norm"
-        self.rollout_fragment_length = 25
+        self.rollout_fragment_length = "auto"
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = None
         self.lr = None
@@ -126,6 +126,13 @@ class RoMAConfig(AlgorithmConfig):
         env = env or self.make_probe_env()
         obs, _ = env.reset(seed=0)
         return [a for a in env.possible_agents if a in obs]
+
+    def get_rollout_fragment_length(self, worker_index: int = 0) -> int:
+        """"auto": each `sample()` of every env runner together gives env_steps_per_cycle."""
+        if self.rollout_fragment_length == "auto":
+            envs = max(1, self.num_env_runners) * self.num_envs_per_env_runner
+            return max(1, -(-self.env_steps_per_cycle // envs))
+        return self.rollout_fragment_length
 
     # ------------------------------------------------------------------ RLlib hooks
     def get_multi_rl_module_spec(self, *, env=None, spaces=None, inference_only=False,

@@ -220,8 +220,12 @@ class RoMAMultiRLModule(MultiRLModule):
         return out
 
     # ------------------------------------------------------------------ policy
-    def policy_logits(self, tokens, mask, self_slot, token_slot=None, target=False):
-        """Action logits for N observers at once.
+    def policy_logits(self, tokens, mask, self_slot, token_slot=None, target=False,
+                      with_raw=False):
+        """Action logits for N observers at once (log-probabilities of the mixture).
+
+        With ``with_raw=True`` also returns the candidate blocks' raw (pre-softmax)
+        outputs, (N, K, A): the actor's regularizer acts on those, not on log-probs.
 
         tokens (N, T, F), mask (N, T) bool, self_slot (N,) slot of each observer,
         token_slot (T,) slot of each token column (-1 landmark; default: column j is slot
@@ -250,9 +254,13 @@ class RoMAMultiRLModule(MultiRLModule):
         z = net.encoder(tokens, mask, token_emb, self_index)
         if self.cfg["ensemble_heads"]:
             weights = F.softmax(tab["selector"][self_slot], dim=-1)
-            return mix_policy(net.blocks(z), weights)
-        block_logits = _apply_stacked(tab["heads"], z)                     # (N, M, A)
-        return block_logits[torch.arange(len(z)), tab["head_rows"][self_slot]]
+            raw = net.blocks(z)                                            # (N, K, A)
+            logits = mix_policy(raw, weights)
+        else:
+            all_heads = _apply_stacked(tab["heads"], z)                    # (N, M, A)
+            raw = all_heads[torch.arange(len(z)), tab["head_rows"][self_slot]].unsqueeze(1)
+            logits = F.log_softmax(raw.squeeze(1), dim=-1)
+        return (logits, raw) if with_raw else logits
 
     # ------------------------------------------------------------------ critics
     def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, target=False):

@@ -7,7 +7,8 @@ Per update (one batch of joint rows, every present agent side by side):
   agents that left; loss Σ_twin mean_i (Q_i(O, a) − y_i)²;
 * every ``policy_delay``-th update also the policies: for each agent i, its action is
   replaced by a straight-through Gumbel-softmax sample of its policy, all other agents keep
-  the replayed actions (MADDPG's per-agent gradient), loss −mean_i Q1_i + reg · mean(logits²);
+  the replayed actions (MADDPG's per-agent gradient), loss −mean_i Q1_i + reg · mean(raw²)
+  (raw: the candidate blocks' pre-softmax outputs);
   then Polyak-averaged targets (τ).
 
 Gradients: the critic loss is differentiated w.r.t. critic parameters only and the actor
@@ -141,7 +142,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         B, A = slot.shape
         tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
         flat = valid.nonzero(as_tuple=True)
-        logits = m.policy_logits(tok[flat], msk[flat], slot[flat], token_slot=token_slot[0])
+        logits, raw = m.policy_logits(tok[flat], msk[flat], slot[flat],
+                                      token_slot=token_slot[0], with_raw=True)
         a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)   # ST
         actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
         with torch.no_grad():
@@ -153,7 +155,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         q = m.critic_values(0, x, valid.repeat_interleave(A, dim=0),
                             slot.repeat_interleave(A, dim=0), tab).reshape(B, A, A)
         q_own = q.diagonal(dim1=1, dim2=2)                                    # (B, A)
-        return -q_own[valid].mean() + cfg.policy_regularization * (logits ** 2).mean()
+        # MADDPG's regularizer on the raw network outputs (not on the mixture's log-probs,
+        # which would pull every policy toward uniform).
+        return -q_own[valid].mean() + cfg.policy_regularization * (raw ** 2).mean()
 
     def _rewards(self, rewards, slot, valid):
         """``reward_mode``: each agent's own reward, its team's mean, or the global mean."""
