@@ -24,7 +24,7 @@ def algo(ray_session):
 def test_every_parameter_is_in_exactly_one_optimizer(algo):
     learner = algo.learner_group._learner
     seen = {}
-    for optim, refs in learner._optimizer_parameters.items():
+    for refs in learner._optimizer_parameters.values():
         for ref in refs:
             seen[id(learner._params[ref])] = seen.get(id(learner._params[ref]), 0) + 1
     trainable = [p for mid in learner.module.keys() for p in learner.module[mid].parameters()

@@ -161,13 +161,15 @@ class RoMAConfig(AlgorithmConfig):
         return RoMATorchLearner
 
     def validate(self) -> None:
+        self._validate_roma()
+        probe = self.make_probe_env()
+        self.roma_model_config(probe)            # env spaces: entity tokens, Discrete actions
         if not self.is_multi_agent:
-            agents = self.initial_agent_ids()
+            agents = self.initial_agent_ids(probe)
             self.multi_agent(policies=set(agents) | {SHARED_MODULE_ID},
                              policy_mapping_fn=map_agent_to_own_module,
                              policies_to_train=None)
         super().validate()
-        self._validate_roma()
 
     def _validate_roma(self) -> None:
         def positive_int(name, minimum=1):
@@ -202,7 +204,6 @@ class RoMAConfig(AlgorithmConfig):
             raise ValueError(
                 f"train_batch_size_per_learner={self.train_batch_size_per_learner} is larger "
                 f"than replay_capacity={self.replay_capacity}; allowed: batch <= capacity")
-        self.roma_model_config()            # env spaces: entity tokens, Discrete actions
 
 
 class RoMA(Algorithm):

@@ -1,0 +1,250 @@
+"""Does RoMA learn with a fixed team? Finding Home 2g2r over seeds, Predator-Prey 3v1, and
+the throughput table — all measured in one run.
+
+    python benchmarks/learn_fixed_team.py                       # paper budget: 30k episodes
+    python benchmarks/learn_fixed_team.py --episodes 2000 --pp-episodes 1000   # shorter
+
+Finding Home: every ``--eval-every`` episodes the greedy policy plays 20 fixed-seed episodes;
+its team return is normalized against the anchors of `benchmarks/anchors.py`
+((R − R_random) / (R_scripted − R_random)); the episodes and wall-clock to reach 0.8 are
+recorded per seed, medians over seeds reported. Predator-Prey 3v1: predators and prey learn
+together; afterwards, prey touches per episode of the trained predators against the scripted
+prey, and of the scripted predators against the trained prey.
+
+Throughput (same run, same machine): env steps/s of full RoMA training, of RoMA's sampling
+alone, of the raw env with random actions, and of RLlib PPO's sampling on the same env.
+
+Writes `benchmarks/results/learn_fixed_team.json` after every evaluation (a long run that is
+stopped keeps what it measured) and `learn_fixed_team.png`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
+PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
+
+
+def roma_config(env, env_config, seed, num_envs):
+    from rllib_roma import RoMAConfig
+
+    return (RoMAConfig().environment(env, env_config=env_config)
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .debugging(seed=seed))
+
+
+def env_info():
+    import gymnasium
+    import mpe2
+    import pettingzoo
+    import ray
+    import torch
+
+    return {"python": sys.version.split()[0], "ray": ray.__version__,
+            "torch": torch.__version__, "mpe2": getattr(mpe2, "__version__", "?"),
+            "pettingzoo": pettingzoo.__version__, "gymnasium": gymnasium.__version__,
+            "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                        "processor": platform.processor()}}
+
+
+# ---------------------------------------------------------------------------- throughput
+def throughput(num_envs: int, steps: int = 2000) -> dict:
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.connectors.env_to_module import FlattenObservations
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    from rllib_roma import make_env
+
+    out = {}
+    env = make_env("finding_home", **FH_CONFIG)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    t = time.perf_counter()
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        env.step({a: int(rng.integers(5)) for a in env.agents})
+    out["raw_env_random_actions"] = steps / (time.perf_counter() - t)
+
+    roma_runner = MultiAgentEnvRunner(config=_validated(roma_config("finding_home", FH_CONFIG,
+                                                                     0, num_envs)))
+    roma_runner.sample(num_timesteps=200)
+    t = time.perf_counter()
+    roma_runner.sample(num_timesteps=steps)
+    out["roma_sampling_only"] = steps / (time.perf_counter() - t)
+    roma_runner.stop()
+
+    ppo = (PPOConfig().environment("finding_home", env_config=FH_CONFIG)
+           .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs,
+                        env_to_module_connector=lambda env, spaces=None, device=None:
+                        FlattenObservations(multi_agent=True))
+           .multi_agent(policies={"shared"}, policy_mapping_fn=lambda aid, ep, **kw: "shared"))
+    ppo_runner = MultiAgentEnvRunner(config=_validated(ppo))
+    ppo_runner.sample(num_timesteps=200)
+    t = time.perf_counter()
+    ppo_runner.sample(num_timesteps=steps)
+    out["ppo_sampling_only"] = steps / (time.perf_counter() - t)
+    ppo_runner.stop()
+    return out
+
+
+def _validated(config):
+    config.validate()
+    return config
+
+
+# ---------------------------------------------------------------------------- training
+def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, record):
+    from rllib_roma.anchors import normalized_score
+    from rllib_roma.evaluation import evaluate
+
+    algo = roma_config("finding_home", FH_CONFIG, seed, num_envs).build_algo()
+    module = algo.learner_group._learner.module
+    curve, reached, train_time, t0 = [], None, 0.0, time.perf_counter()
+    next_eval, done_eps = 0, 0
+    while True:
+        if done_eps >= next_eval:
+            ev = evaluate(module, "finding_home", FH_CONFIG, episodes=eval_episodes)
+            r = ev["team_return"]["green"]
+            score = normalized_score("finding_home", "2g2r", r)
+            curve.append({"episodes": done_eps, "train_seconds": round(train_time, 1),
+                          "team_return": r, "normalized_score": score})
+            if reached is None and score >= 0.8:
+                reached = {"episodes": done_eps, "train_seconds": round(train_time, 1)}
+            print(f"[FH seed {seed}] episodes {done_eps:6d}  train {train_time:7.0f}s  "
+                  f"greedy team return {r:8.2f}  normalized {score:6.3f}", flush=True)
+            record(curve, reached)
+            next_eval += eval_every
+            if done_eps >= episodes:
+                break
+        t = time.perf_counter()
+        result = algo.train()
+        train_time += time.perf_counter() - t
+        done_eps = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
+    steps = int(result["env_runners"]["num_env_steps_sampled_lifetime"])
+    algo.stop()
+    return {"curve": curve, "reached_0.8": reached, "env_steps": steps,
+            "train_seconds": train_time, "wall_seconds": time.perf_counter() - t0,
+            "train_env_steps_per_s": steps / train_time}
+
+
+def train_predator_prey(seed, episodes, num_envs, eval_episodes):
+    from rllib_roma.evaluation import evaluate
+
+    algo = roma_config("predator_prey", PP_CONFIG, seed, num_envs).build_algo()
+    t = time.perf_counter()
+    while True:
+        result = algo.train()
+        eps = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
+        if result["training_iteration"] % 50 == 0:
+            print(f"[PP seed {seed}] episodes {eps}", flush=True)
+        if eps >= episodes:
+            break
+    module = algo.learner_group._learner.module
+    vs_scripted_prey = evaluate(module, "predator_prey", PP_CONFIG, episodes=eval_episodes,
+                                scripted_teams=("prey",))
+    vs_scripted_predators = evaluate(module, "predator_prey", PP_CONFIG,
+                                     episodes=eval_episodes, scripted_teams=("predator",))
+    algo.stop()
+    return {"episodes": eps, "train_seconds": time.perf_counter() - t,
+            "touches_trained_predators_vs_scripted_prey": vs_scripted_prey["touches"],
+            "touches_scripted_predators_vs_trained_prey": vs_scripted_predators["touches"]}
+
+
+def plot(out, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for seed, run in out["finding_home"].items():
+        c = run["curve"]
+        ax.plot([p["episodes"] for p in c], [p["normalized_score"] for p in c],
+                label=f"seed {seed}")
+    ax.axhline(0.8, ls="--", c="gray", label="target 0.8")
+    ax.axhline(1.0, ls=":", c="green", label="scripted")
+    ax.axhline(0.0, ls=":", c="red", label="random")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("normalized score (greedy, 20 episodes)")
+    ax.set_title("RoMA, Finding Home 2g2r, fixed team")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=30_000)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--eval-every", type=int, default=500, help="episodes")
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--pp-episodes", type=int, default=30_000)
+    p.add_argument("--pp-seed", type=int, default=0)
+    p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
+    args = p.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    import ray
+
+    import rllib_roma  # noqa: F401
+
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    out = {"command": "python benchmarks/" + " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
+           "date": datetime.now(UTC).isoformat(timespec="seconds"), **env_info(),
+           "args": vars(args), "finding_home": {}, "status": "running"}
+
+    def save():
+        Path(args.out).write_text(json.dumps(out, indent=1))
+
+    print("throughput ...", flush=True)
+    out["throughput_env_steps_per_s"] = throughput(args.num_envs)
+    save()
+    for seed in args.seeds:
+        def record(curve, reached, seed=seed):
+            out["finding_home"][str(seed)] = {"curve": curve, "reached_0.8": reached}
+            save()
+
+        out["finding_home"][str(seed)] = train_finding_home(
+            seed, args.episodes, args.eval_every, args.eval_episodes, args.num_envs, record)
+        save()
+    runs = list(out["finding_home"].values())
+    out["throughput_env_steps_per_s"]["roma_full_training_median"] = float(
+        np.median([r["train_env_steps_per_s"] for r in runs]))
+    reached = [r["reached_0.8"] for r in runs]
+    out["summary"] = {
+        "final_normalized_score_median": float(np.median([r["curve"][-1]["normalized_score"]
+                                                          for r in runs])),
+        "best_normalized_score_median": float(np.median([max(c["normalized_score"]
+                                                             for c in r["curve"])
+                                                         for r in runs])),
+        "seeds_reaching_0.8": sum(x is not None for x in reached),
+        "episodes_to_0.8_median": (float(np.median([x["episodes"] for x in reached]))
+                                   if all(reached) else None),
+        "train_seconds_to_0.8_median": (float(np.median([x["train_seconds"] for x in reached]))
+                                        if all(reached) else None),
+    }
+    if args.pp_episodes > 0:
+        out["predator_prey_3v1"] = train_predator_prey(args.pp_seed, args.pp_episodes,
+                                                       args.num_envs, args.eval_episodes)
+    out["status"] = "complete"
+    save()
+    plot(out, Path(args.out).with_suffix(".png"))
+    print(json.dumps({"summary": out["summary"],
+                      "throughput": out["throughput_env_steps_per_s"],
+                      "predator_prey_3v1": out.get("predator_prey_3v1")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,34 @@
+"""RLlib callbacks shipped with rllib-roma."""
+
+from __future__ import annotations
+
+import numpy as np
+from ray.rllib.callbacks.callbacks import RLlibCallback
+
+from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+
+
+def progress_line(result: dict) -> str:
+    """One line per iteration: team return, env steps/s, critic and actor loss."""
+    er = result.get("env_runners", {})
+    per_agent = er.get("agent_episode_returns_mean") or {}
+    ret = float(np.mean(list(per_agent.values()))) if per_agent else float("nan")
+    steps = er.get("num_env_steps_sampled", 0) or 0
+    dt = result.get("time_this_iter_s") or float("nan")
+    learner = result.get("learners", {}).get(SHARED_MODULE_ID, {})
+
+    def num(key):
+        v = learner.get(key)
+        return float("nan") if v is None else float(v)
+
+    return (f"iter {result.get('training_iteration', 0):5d} | "
+            f"env steps {int(er.get('num_env_steps_sampled_lifetime', 0) or 0):8d} | "
+            f"return/agent {ret:8.2f} | env steps/s {steps / dt:7.1f} | "
+            f"critic loss {num('critic_loss'):8.4f} | actor loss {num('actor_loss'):8.4f}")
+
+
+class ProgressLine(RLlibCallback):
+    """Prints `progress_line` after every training iteration (also inside Tune trials)."""
+
+    def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
+        print(progress_line(result), flush=True)

@@ -1,0 +1,135 @@
+"""RoMA as an RLlib Algorithm: build, checkpoint, Tune, ablations and bad input."""
+
+import numpy as np
+import pytest
+
+from rllib_roma import SHARED_MODULE_ID, RoMA, RoMAConfig
+from rllib_roma.evaluation import greedy_actions
+
+from roma_helpers import TINY
+
+FAST = dict(train_batch_size_per_learner=32, num_steps_sampled_before_learning_starts=50,
+            env_steps_per_cycle=50, critic_updates_per_cycle=2, **TINY)
+
+
+def _config(**training):
+    return (RoMAConfig().environment("finding_home", env_config={"num_green": 2, "num_red": 2})
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+            .training(**{**FAST, **training}).debugging(seed=0))
+
+
+def _obs(seed=5):
+    from rllib_roma import make_env
+
+    env = make_env("finding_home")
+    obs, _ = env.reset(seed=seed)
+    return obs
+
+
+def test_policies_are_one_module_per_agent_plus_shared(ray_session):
+    algo = _config().build_algo()
+    try:
+        assert set(algo.config.policies) == {SHARED_MODULE_ID, "green_0", "green_1", "red_0",
+                                            "red_1"}
+        assert algo.config.policy_mapping_fn("red_1", None) == "red_1"
+        runner_module = algo.env_runner.module
+        assert not hasattr(runner_module[SHARED_MODULE_ID], "critics")   # inference-only
+        assert hasattr(algo.learner_group._learner.module[SHARED_MODULE_ID], "critics")
+    finally:
+        algo.stop()
+
+
+def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
+    algo = _config().build_algo()
+    try:
+        for _ in range(3):
+            algo.train()
+        assert algo.learner_group._learner.module[SHARED_MODULE_ID].critic_update_count > 0
+        obs = _obs()
+        before = greedy_actions(algo.env_runner.module, obs)
+        count = int(algo.learner_group._learner.module[SHARED_MODULE_ID].critic_update_count)
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    restored = RoMA.from_checkpoint(path)
+    try:
+        after = greedy_actions(restored.env_runner.module, obs)
+        learner_after = greedy_actions(restored.learner_group._learner.module, obs)
+        assert before == after == learner_after
+        shared = restored.learner_group._learner.module[SHARED_MODULE_ID]
+        assert int(shared.critic_update_count) == count       # policy_delay phase kept
+        restored.train()                                      # and it trains on
+    finally:
+        restored.stop()
+
+
+def test_tune_runs_roma(ray_session, tmp_path):
+    from ray import tune
+
+    config = _config(num_steps_sampled_before_learning_starts=50)
+    results = tune.Tuner(
+        RoMA, param_space=config,
+        run_config=tune.RunConfig(stop={"training_iteration": 2},
+                                  storage_path=str(tmp_path), verbose=0),
+    ).fit()
+    assert not results.errors
+    assert results[0].metrics["training_iteration"] == 2
+
+
+def test_tune_finds_roma_by_its_registered_name():
+    from ray.tune.registry import TRAINABLE_CLASS, _global_registry
+
+    assert _global_registry.get(TRAINABLE_CLASS, "RoMA") is RoMA
+
+
+@pytest.mark.parametrize("ablation", [{"use_id_embedding": False}, {"ensemble_heads": False}])
+def test_ablations_build_and_train(ray_session, ablation):
+    algo = _config(**ablation).build_algo()
+    try:
+        for _ in range(3):
+            result = algo.train()
+        losses = result["learners"][SHARED_MODULE_ID]
+        assert np.isfinite(losses["critic_loss"])
+        agent = algo.learner_group._learner.module["green_0"]
+        if "ensemble_heads" in ablation:
+            assert hasattr(agent, "policy_head") and not hasattr(agent, "policy_selector")
+        else:
+            assert not hasattr(agent, "policy_embedding")
+    finally:
+        algo.stop()
+
+
+@pytest.mark.parametrize("training,needle", [
+    ({"num_blocks": 0}, "num_blocks=0"),
+    ({"embedding_dim": 0}, "embedding_dim=0"),
+    ({"train_batch_size_per_learner": 2048, "replay_capacity": 1000},
+     "train_batch_size_per_learner=2048 is larger than replay_capacity=1000"),
+    ({"tau": 0.0}, "tau=0.0"),
+    ({"reward_mode": "shared"}, "reward_mode='shared'"),
+    ({"hidden_dim": 7, "num_heads": 2}, "divisible by num_heads"),
+])
+def test_bad_config_values(training, needle):
+    with pytest.raises(ValueError) as err:
+        _config(**training).validate()
+    assert needle in str(err.value)
+
+
+def test_observation_space_that_is_not_entity_tokens():
+    import gymnasium as gym
+    from ray.rllib.env.multi_agent_env import MultiAgentEnv
+
+    class FlatEnv(MultiAgentEnv):
+        def __init__(self, config=None):
+            super().__init__()
+            self.possible_agents = self.agents = ["a_0", "b_0"]
+            self.observation_spaces = {a: gym.spaces.Box(-1, 1, (6,)) for a in self.agents}
+            self.action_spaces = {a: gym.spaces.Discrete(5) for a in self.agents}
+
+    with pytest.raises(ValueError, match="RoMA needs entity tokens"):
+        RoMAConfig().environment(FlatEnv).training(**TINY).validate()
+
+
+def test_continuous_actions_are_refused_clearly():
+    cfg = RoMAConfig().environment("finding_home", env_config={"continuous_actions": True})
+    with pytest.raises(ValueError, match="supports Discrete actions"):
+        cfg.training(**TINY).validate()
