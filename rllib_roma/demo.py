@@ -1,10 +1,15 @@
-"""The README's main job: both environments under the reference policies.
+"""The README's main job: the environments, then a short RoMA training run.
 
-Plays Finding Home (2 green + 2 red) and Predator-Prey (3 predators, 1 prey, 2 obstacles)
-with the scripted and the random policy, prints mean returns, shows a roster change
-mid-episode, and saves one rendered frame of each env.
+1. Plays Finding Home (2 green + 2 red) and Predator-Prey (3 predators, 1 prey) with the
+   scripted and the random policy, prints mean returns, shows a roster change mid-episode
+   and saves a rendered frame of each env.
+2. Trains RoMA (paper settings) on Finding Home 2g2r for ``--train-iters`` iterations of
+   100 env steps on a local, embedded Ray, printing a progress line per iteration, then
+   prints the greedy policy's normalized score before and after and checks a checkpoint
+   round trip. A few minutes is far too short to learn the task (the paper trains 150k
+   episodes); the demo shows the machinery, the benchmarks measure learning.
 
-    python -m rllib_roma.demo [--episodes 20] [--out demo_output]
+    python -m rllib_roma.demo [--episodes 20] [--train-iters 40] [--out demo_output]
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--out", default="demo_output")
+    parser.add_argument("--train-iters", type=int, default=40)
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     out = Path(args.out)
@@ -73,7 +79,48 @@ def main(argv=None):
         if any(term.values()):
             print(f"   step {t + 1}: terminated {[a for a, d in term.items() if d]}; "
                   f"present now {env.agents}")
+    if args.train_iters > 0:
+        train_demo(args.train_iters, out)
     print("done")
+
+
+def train_demo(iters: int, out: Path):
+    import ray
+
+    from rllib_roma import RoMA, RoMAConfig
+    from rllib_roma.anchors import normalized_score
+    from rllib_roma.callbacks import ProgressLine
+    from rllib_roma.evaluation import evaluate, greedy_actions
+
+    env_config = {"num_green": 2, "num_red": 2}
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    config = (RoMAConfig().environment("finding_home", env_config=env_config)
+              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+              .training(num_steps_sampled_before_learning_starts=1000)
+              .callbacks(ProgressLine).debugging(seed=0))
+    algo = config.build_algo()
+
+    def score():
+        r = evaluate(algo.learner_group._learner.module, "finding_home", env_config,
+                     episodes=10)["team_return"]["green"]
+        return r, normalized_score("finding_home", "2g2r", r)
+
+    r0, s0 = score()
+    print(f"== RoMA on finding_home 2g2r: {iters} iterations of 100 env steps")
+    for _ in range(iters):
+        algo.train()
+    r1, s1 = score()
+    print(f"   greedy team return {r0:.1f} -> {r1:.1f}; normalized score {s0:.3f} -> {s1:.3f} "
+          "(0 = random, 1 = scripted)")
+    obs, _ = make_env("finding_home", **env_config).reset(seed=3)
+    before = greedy_actions(algo.env_runner.module, obs)
+    path = algo.save_to_path(str((out / "roma_checkpoint").resolve()))
+    algo.stop()
+    restored = RoMA.from_checkpoint(path)
+    same = greedy_actions(restored.env_runner.module, obs) == before
+    restored.stop()
+    print(f"   checkpoint {path}: restored, same actions: {same}")
+    ray.shutdown()
 
 
 if __name__ == "__main__":

@@ -57,6 +57,6 @@ def all_q(module, b, twin=0, slot=None, tokens=None, mask=None, actions=None, va
     actions = b["actions"] if actions is None else actions
     valid = (slot >= 0) if valid is None else valid
     onehot = torch.nn.functional.one_hot(actions.clamp_min(0), 5).float()
-    u, tab = module.critic_inputs(tokens, mask, b["token_slot"], slot, valid)
+    u, tab = module.critic_inputs(tokens, mask, b["token_slot"], slot, valid, onehot)
     x = module.critic_action_inputs(twin, u, onehot, slot, tab)
     return module.critic_values(twin, x, valid, slot, tab)

@@ -66,7 +66,8 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
             del self.policy.blocks
         if not self.inference_only:
             self.critic_encoder = TokenEncoder(c["token_dim"], c["hidden_dim"], embed,
-                                               c["hidden_dim"], c["num_heads"])
+                                               c["hidden_dim"], c["num_heads"],
+                                               extra_dim=c["num_actions"])
             twin = {k: v for k, v in common.items() if k != "token_dim"}
             self.critics = nn.ModuleList(
                 [CriticNet(feature_dim=c["value_feature_dim"], **twin) for _ in range(2)])
@@ -263,9 +264,10 @@ class RoMAMultiRLModule(MultiRLModule):
         return (logits, raw) if with_raw else logits
 
     # ------------------------------------------------------------------ critics
-    def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, target=False):
-        """Per-agent observation features u (B, A, h), shared by both twins (actions not
-        needed), and the per-slot critic tables."""
+    def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, actions_onehot,
+                      target=False):
+        """Per-agent features u_j of (O_j, a_j), (B, A, h), shared by both twins, and the
+        per-slot critic tables."""
         encoder = self.shared.target_critic_encoder if target else self.shared.critic_encoder
         tab = self._tables("critic", target)
         B, A = agent_slot.shape
@@ -277,7 +279,7 @@ class RoMAMultiRLModule(MultiRLModule):
         # alone, so swapping two agents' (O, a) only matters through their ID embeddings.
         self_index = (tok[..., self.cfg["is_self_feature"]] * msk).argmax(dim=-1)
         token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], ts)
-        u[flat] = encoder(tok, msk, token_emb, self_index)
+        u[flat] = encoder(tok, msk, token_emb, self_index, extra=actions_onehot[flat])
         return u, tab
 
     def critic_action_inputs(self, twin, u, actions_onehot, agent_slot, tab, target=False):

@@ -17,6 +17,7 @@ Policy network of agent i (paper Fig. 2b)::
 Value network, one pass for all agents (paper Fig. 2a; twin heads for TD3)::
 
     for each present agent j:  (O_j, a_j)
+      │  one-hot a_j appended to every token of O_j (the extractor sees (O_j, a_j) jointly)
       │  a token encoder like the policy's (own weights, shared by both twins) → u_j (h)
       │  ⊕ one-hot a_j ⊕ critic ID embedding e^Q_j → Linear → x_j (h), ReLU   [per twin]
       ▼
@@ -51,18 +52,29 @@ def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
 
 
 class TokenEncoder(nn.Module):
-    """Entity tokens of one observer → one feature vector (paper IV.A–C)."""
+    """Entity tokens of one observer → one feature vector (paper IV.A–C).
 
-    def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int):
+    ``extra_dim``: a per-observer vector appended to every token (the critic's action).
+    Appending it *before* the token MLP matters: the value of an action depends on where
+    things are relative to the observer (e.g. its home), and a product of the two is easy
+    for a token MLP that sees both, slow to learn after attention has pooled the tokens
+    (measured: correlation of Q(a) with the home direction 0.2 vs 0.8 after 1.5k fits).
+    """
+
+    def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int,
+                 extra_dim: int = 0):
         super().__init__()
-        self.token_mlp = mlp([token_dim, hidden, hidden], last_activation=True)
+        self.token_mlp = mlp([token_dim + extra_dim, hidden, hidden], last_activation=True)
         self.merge = nn.Linear(hidden + embed_dim, hidden)
         self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
         self.out = mlp([hidden, out_dim], last_activation=True)
 
-    def forward(self, tokens, mask, token_embeddings, self_index):
+    def forward(self, tokens, mask, token_embeddings, self_index, extra=None):
         """tokens (N, T, F), mask (N, T) bool, token_embeddings (N, T, d_e) or None,
-        self_index (N,) → (N, out_dim)."""
+        self_index (N,), extra (N, E) or None → (N, out_dim)."""
+        if extra is not None:
+            tokens = torch.cat([tokens, extra.unsqueeze(1).expand(-1, tokens.shape[1], -1)],
+                               dim=-1)
         h = self.token_mlp(tokens)
         if token_embeddings is not None:
             h = torch.cat([h, token_embeddings], dim=-1)

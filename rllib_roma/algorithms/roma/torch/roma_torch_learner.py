@@ -84,7 +84,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
 
         # ---- critics
         onehot = F.one_hot(actions, n_actions).float()
-        u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid)
+        u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid, onehot)
         qs = [self._q(twin, u, tab, slot, valid, onehot) for twin in range(2)]
         critic_loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
 
@@ -125,7 +125,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             logits = m.policy_logits(ntok[flat], nmsk[flat], slot[flat],
                                      token_slot=token_slot[0], target=True)
             a_next[flat] = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
-        u_next, tab_next = m.critic_inputs(ntok, nmsk, token_slot, slot, next_valid,
+        u_next, tab_next = m.critic_inputs(ntok, nmsk, token_slot, slot, next_valid, a_next,
                                            target=True)
         q_next = torch.stack([self._q(twin, u_next, tab_next, slot, next_valid, a_next,
                                       target=True) for twin in range(2)]).min(0)[0]
@@ -137,7 +137,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         return m.critic_values(twin, x, present, slot, tab, target=target)
 
     def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot, u, tab):
-        """u: the critic's observation features (detached); tab: its per-slot tables."""
+        """u: the critic's features of (O, replayed a), detached; tab: its per-slot tables."""
         m, cfg = self.module, self.config
         B, A = slot.shape
         tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
@@ -148,7 +148,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
         with torch.no_grad():
             x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
-        x_pi = m.critic_action_inputs(0, u, actions_pi, slot, tab)
+        u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, valid, actions_pi)
+        x_pi = m.critic_action_inputs(0, u_pi, actions_pi, slot, tab)
         # Replica r: agent r acts with its policy, every other agent as replayed.
         eye = torch.eye(A, dtype=torch.bool, device=tok.device)[None, :, :, None]
         x = torch.where(eye, x_pi[:, None], x_replay[:, None]).reshape(B * A, A, -1)
