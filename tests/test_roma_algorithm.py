@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+from roma_helpers import TINY
 
 from rllib_roma import SHARED_MODULE_ID, RoMA, RoMAConfig
 from rllib_roma.evaluation import greedy_actions
-
-from roma_helpers import TINY
 
 FAST = dict(train_batch_size_per_learner=32, num_steps_sampled_before_learning_starts=50,
             env_steps_per_cycle=50, critic_updates_per_cycle=2, **TINY)
