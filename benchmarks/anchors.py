@@ -19,20 +19,14 @@ anchors.png. Run from the repository root:
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import importlib.metadata
 import json
-import os
-import platform
-import shlex
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from rllib_roma.envs import FindingHomeEnv, PredatorPreyEnv
 from rllib_roma.envs.policies import random_actions, run_episode, scripted_actions
+from run_metadata import base_metadata  # noqa: E402  (benchmarks/ is on sys.path when run)
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -42,59 +36,11 @@ PP_SIZES = {"3v1": 3, "6v1": 6}
 PP_COMBOS = [(p, q) for p in ("scripted", "random") for q in ("scripted", "random")]
 
 
-# ---------------------------------------------------------------- run metadata
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for dist in ("numpy", "mpe2", "pettingzoo", "gymnasium", "rllib-roma"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return ""
-
-
-def _machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "processor": platform.processor() or _cpu_model(),
-        "cpu_model": _cpu_model(),
-    }
-
-
-def _git() -> dict:
-    def run(*args):
-        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    try:
-        return {"commit": run("rev-parse", "HEAD"),
-                "dirty": bool(run("status", "--porcelain", "--untracked-files=no"))}
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-
-
 def run_metadata(seeds: list[int]) -> dict:
     return {
-        "command": shlex.join(["python", *sys.argv]),
-        "argv": sys.argv,
-        "python_executable": sys.executable,
+        **base_metadata(),
         "seeds": {"first": seeds[0], "last": seeds[-1], "count": len(seeds),
                   "note": "episode i: env.reset(seed=i), action spaces seeded from i"},
-        "versions": _versions(),
-        "machine": _machine(),
-        "git": _git(),
-        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
 
 

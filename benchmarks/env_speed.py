@@ -19,12 +19,9 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import importlib.metadata
 import json
 import os
-import platform
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from mpe2 import simple_spread_v3, simple_tag_v3
 from rllib_roma.envs import FindingHomeEnv, PredatorPreyEnv
+from run_metadata import git_info, machine, versions  # noqa: E402  (benchmarks/ is on sys.path when run)
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -50,48 +48,6 @@ DIFFERENCES = [
     "distance shaping. Bodies and obstacles are the same.",
     "Our envs also carry the dynamic-team bookkeeping (roster, schedule, dropout checks).",
 ]
-
-
-# ---------------------------------------------------------------- run metadata
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for dist in ("numpy", "mpe2", "pettingzoo", "gymnasium", "rllib-roma"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return ""
-
-
-def _machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "processor": platform.processor() or _cpu_model(),
-        "cpu_model": _cpu_model(),
-    }
-
-
-def _git() -> dict:
-    def run(*args):
-        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    try:
-        return {"commit": run("rev-parse", "HEAD"),
-                "dirty": bool(run("status", "--porcelain", "--untracked-files=no"))}
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
 
 
 # ---------------------------------------------------------------- rows
@@ -230,10 +186,10 @@ def main(argv=None) -> dict:
         "settings": {"steps": args.steps, "repeats": args.repeats, "warmup": args.warmup,
                      "actions": "uniform random discrete", "max_cycles": 25,
                      "statistic": "median over repeats; the two envs of a row alternate"},
-        "versions": _versions(),
-        "machine": {**_machine(), "loadavg_before": list(load_before),
+        "versions": versions(),
+        "machine": {**machine(), "loadavg_before": list(load_before),
                     "loadavg_after": list(os.getloadavg())},
-        "git": _git(),
+        "git": git_info(),
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "elapsed_s": round(time.perf_counter() - t_all, 1),
         "differences_from_mpe2": DIFFERENCES,

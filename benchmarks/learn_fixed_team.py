@@ -2,7 +2,10 @@
 the throughput table — all measured in one run.
 
     python benchmarks/learn_fixed_team.py                       # paper budget: 30k episodes
-    python benchmarks/learn_fixed_team.py --episodes 2000 --pp-episodes 1000   # shorter
+    python benchmarks/learn_fixed_team.py --time-budget-min 60  # what fits in an hour
+
+Seeds (and the Predator-Prey run) train in parallel processes, one torch thread each; each
+stops at ``--episodes`` or at ``--time-budget-min`` of wall-clock, whichever comes first.
 
 Finding Home: every ``--eval-every`` episodes the greedy policy plays 20 fixed-seed episodes;
 its team return is normalized against the anchors of `benchmarks/anchors.py`
@@ -105,7 +108,8 @@ def _validated(config):
 
 
 # ---------------------------------------------------------------------------- training
-def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, record):
+def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, record,
+                       deadline=float("inf")):
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
@@ -126,7 +130,7 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, reco
                   f"greedy team return {r:8.2f}  normalized {score:6.3f}", flush=True)
             record(curve, reached)
             next_eval += eval_every
-            if done_eps >= episodes:
+            if done_eps >= episodes or time.perf_counter() > deadline:
                 break
         t = time.perf_counter()
         result = algo.train()
@@ -139,7 +143,7 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, reco
             "train_env_steps_per_s": steps / train_time}
 
 
-def train_predator_prey(seed, episodes, num_envs, eval_episodes):
+def train_predator_prey(seed, episodes, num_envs, eval_episodes, deadline=float("inf")):
     from rllib_roma.evaluation import evaluate
 
     algo = roma_config("predator_prey", PP_CONFIG, seed, num_envs).build_algo()
@@ -149,7 +153,7 @@ def train_predator_prey(seed, episodes, num_envs, eval_episodes):
         eps = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
         if result["training_iteration"] % 50 == 0:
             print(f"[PP seed {seed}] episodes {eps}", flush=True)
-        if eps >= episodes:
+        if eps >= episodes or time.perf_counter() > deadline:
             break
     module = algo.learner_group._learner.module
     vs_scripted_prey = evaluate(module, "predator_prey", PP_CONFIG, episodes=eval_episodes,
@@ -184,46 +188,39 @@ def plot(out, path):
     fig.savefig(path, dpi=110)
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=30_000)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--eval-every", type=int, default=500, help="episodes")
-    p.add_argument("--eval-episodes", type=int, default=20)
-    p.add_argument("--pp-episodes", type=int, default=30_000)
-    p.add_argument("--pp-seed", type=int, default=0)
-    p.add_argument("--num-envs", type=int, default=4)
-    p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
-    args = p.parse_args(argv)
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+def worker(args):
+    """One training process: Finding Home seed ``--worker-seed`` or the Predator-Prey run."""
     import ray
+    import torch
 
     import rllib_roma  # noqa: F401
 
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    out = {"command": "python benchmarks/" + " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
-           "date": datetime.now(UTC).isoformat(timespec="seconds"), **env_info(),
-           "args": vars(args), "finding_home": {}, "status": "running"}
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    deadline = time.perf_counter() + 60 * args.time_budget_min
+    part = {}
 
     def save():
-        Path(args.out).write_text(json.dumps(out, indent=1))
+        Path(args.out).write_text(json.dumps(part, indent=1))
 
-    print("throughput ...", flush=True)
-    out["throughput_env_steps_per_s"] = throughput(args.num_envs)
-    save()
-    for seed in args.seeds:
-        def record(curve, reached, seed=seed):
-            out["finding_home"][str(seed)] = {"curve": curve, "reached_0.8": reached}
+    if args.worker == "fh":
+        def record(curve, reached):
+            part.update({"curve": curve, "reached_0.8": reached, "status": "running"})
             save()
 
-        out["finding_home"][str(seed)] = train_finding_home(
-            seed, args.episodes, args.eval_every, args.eval_episodes, args.num_envs, record)
-        save()
-    runs = list(out["finding_home"].values())
-    out["throughput_env_steps_per_s"]["roma_full_training_median"] = float(
-        np.median([r["train_env_steps_per_s"] for r in runs]))
-    reached = [r["reached_0.8"] for r in runs]
-    out["summary"] = {
+        part.update(train_finding_home(args.worker_seed, args.episodes, args.eval_every,
+                                       args.eval_episodes, args.num_envs, record, deadline))
+    else:
+        part.update(train_predator_prey(args.pp_seed, args.pp_episodes, args.num_envs,
+                                        args.eval_episodes, deadline))
+    part["status"] = "complete"
+    save()
+
+
+def summarize(runs):
+    reached = [r.get("reached_0.8") for r in runs]
+    return {
+        "episodes_trained_median": float(np.median([r["curve"][-1]["episodes"] for r in runs])),
         "final_normalized_score_median": float(np.median([r["curve"][-1]["normalized_score"]
                                                           for r in runs])),
         "best_normalized_score_median": float(np.median([max(c["normalized_score"]
@@ -235,13 +232,76 @@ def main(argv=None):
         "train_seconds_to_0.8_median": (float(np.median([x["train_seconds"] for x in reached]))
                                         if all(reached) else None),
     }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=30_000)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--eval-every", type=int, default=500, help="episodes")
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--pp-episodes", type=int, default=30_000)
+    p.add_argument("--pp-seed", type=int, default=0)
+    p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--time-budget-min", type=float, default=float("inf"))
+    p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
+    p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
+    p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    if args.worker:
+        return worker(args)
+    import subprocess
+
+    import ray
+
+    import rllib_roma  # noqa: F401
+
+    out = {"command": "python benchmarks/" + " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
+           "date": datetime.now(UTC).isoformat(timespec="seconds"), **env_info(),
+           "args": vars(args), "status": "running",
+           "settings": "RoMAConfig defaults (paper VI.B): replay 1e6, batch 1024, 4 critic "
+                       "updates per 100 env steps, policy/targets every 2nd, tau 0.01, "
+                       "gamma 0.99; 4 envs per runner; greedy evaluation on 20 fixed seeds"}
+
+    def save():
+        Path(args.out).write_text(json.dumps(out, indent=1))
+
+    print("throughput (alone, before training starts) ...", flush=True)
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    out["throughput_env_steps_per_s"] = throughput(args.num_envs)
+    ray.shutdown()
+    save()
+    parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
     if args.pp_episodes > 0:
-        out["predator_prey_3v1"] = train_predator_prey(args.pp_seed, args.pp_episodes,
-                                                       args.num_envs, args.eval_episodes)
+        parts["pp"] = ["--worker", "pp"]
+    common = ["--episodes", str(args.episodes), "--eval-every", str(args.eval_every),
+              "--eval-episodes", str(args.eval_episodes), "--pp-episodes",
+              str(args.pp_episodes), "--pp-seed", str(args.pp_seed), "--num-envs",
+              str(args.num_envs), "--time-budget-min", str(args.time_budget_min)]
+    files = {k: Path(args.out).with_name(f".part_{k}.json") for k in parts}
+    procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
+                                  str(files[k])]) for k, v in parts.items()}
+    for p_ in procs.values():
+        p_.wait()
+    results = {k: json.loads(f.read_text()) for k, f in files.items() if f.exists()}
+    out["finding_home"] = {k.removeprefix("fh_seed"): v for k, v in results.items()
+                           if k.startswith("fh_")}
+    runs = list(out["finding_home"].values())
+    if runs:
+        out["summary"] = summarize(runs)
+        out["throughput_env_steps_per_s"]["roma_full_training_parallel_median"] = float(
+            np.median([r["train_env_steps_per_s"] for r in runs if "train_env_steps_per_s" in r]
+                      or [float("nan")]))
+    if "pp" in results:
+        out["predator_prey_3v1"] = results["pp"]
     out["status"] = "complete"
     save()
-    plot(out, Path(args.out).with_suffix(".png"))
-    print(json.dumps({"summary": out["summary"],
+    for f in files.values():
+        f.unlink(missing_ok=True)
+    if runs:
+        plot(out, Path(args.out).with_suffix(".png"))
+    print(json.dumps({"summary": out.get("summary"),
                       "throughput": out["throughput_env_steps_per_s"],
                       "predator_prey_3v1": out.get("predator_prey_3v1")}, indent=1))
 

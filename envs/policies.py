@@ -94,10 +94,15 @@ def run_episode(env: TeamParticleEnv, policy_by_team: dict, seed: int | None = N
         for team, policy in policy_by_team.items():
             actions.update({a: x for a, x in policy(env).items() if env.team_of(a) == team})
         _, rewards, _, _, infos = env.step(actions)
-        for team in env.TEAMS:
-            rs = [r for a, r in rewards.items() if env.team_of(a) == team]
-            if rs:
-                team_return[team] += float(np.mean(rs))
-        if infos:
-            touches += next(iter(infos.values())).get("touches", 0)
+        touches += add_team_rewards(env, rewards, infos, team_return)
     return {"team_return": team_return, "touches": touches}
+
+
+def add_team_rewards(env: TeamParticleEnv, rewards: dict, infos: dict, totals: dict) -> int:
+    """Adds this step's team rewards (mean over the team's reporting members) to
+    ``totals``; returns the step's touch count (Predator-Prey, else 0)."""
+    for team in env.TEAMS:
+        rs = [r for a, r in rewards.items() if env.team_of(a) == team]
+        if rs:
+            totals[team] += float(np.mean(rs))
+    return next(iter(infos.values())).get("touches", 0) if infos else 0

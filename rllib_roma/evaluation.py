@@ -13,7 +13,7 @@ import torch
 from ray.rllib.core.columns import Columns
 
 from rllib_roma.envs import make_env
-from rllib_roma.envs.policies import scripted_actions
+from rllib_roma.envs.policies import add_team_rewards, scripted_actions
 
 
 def greedy_actions(module, obs: dict) -> dict:
@@ -47,12 +47,7 @@ def evaluate(module, env_name: str, env_config: dict, episodes: int = 20, seed: 
                 actions.update({a: x for a, x in scripted_actions(env).items()
                                 if env.team_of(a) in scripted_teams})
             obs, rewards, _, _, infos = env.step(actions)
-            for team in env.TEAMS:
-                rs = [r for a, r in rewards.items() if env.team_of(a) == team]
-                if rs:
-                    ret[team] += float(np.mean(rs))
-            if infos:
-                n_touch += next(iter(infos.values())).get("touches", 0)
+            n_touch += add_team_rewards(env, rewards, infos, ret)
         for t in env.TEAMS:
             totals[t].append(ret[t])
         touches.append(n_touch)

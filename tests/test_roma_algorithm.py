@@ -132,3 +132,27 @@ def test_continuous_actions_are_refused_clearly():
     cfg = RoMAConfig().environment("finding_home", env_config={"continuous_actions": True})
     with pytest.raises(ValueError, match="supports Discrete actions"):
         cfg.training(**TINY).validate()
+
+
+def test_mixed_predator_prey_trains_with_two_agent_types(ray_session):
+    config = (RoMAConfig()
+              .environment("predator_prey", env_config={"num_predators": 3, "num_prey": 1})
+              .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+              .training(**FAST).debugging(seed=0))
+    algo = config.build_algo()
+    try:
+        for _ in range(3):
+            result = algo.train()
+        assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
+        module = algo.learner_group._learner.module
+        assert module.cfg["agent_types"] == ["predator", "prey"]
+        assert module["prey_0"].policy_selector.shape == (2,)        # K = number of types
+        # Per-agent rewards reach the learner as they are (mixed setting): prey and
+        # predators get different rewards in the same rows.
+        b = algo.replay.sample(16)
+        slots = b["agent_slot"]
+        prey_col = slots == module.cfg["slot_index"]["prey_0"]
+        pred_col = slots == module.cfg["slot_index"]["predator_0"]
+        assert not np.allclose(b["rewards"][prey_col], b["rewards"][pred_col])
+    finally:
+        algo.stop()

@@ -1,0 +1,67 @@
+"""Run metadata every benchmark records: command, versions, machine, git commit, date."""
+
+from __future__ import annotations
+
+import datetime as dt
+import importlib.metadata
+import os
+import platform
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for dist in ("numpy", "mpe2", "pettingzoo", "gymnasium", "rllib-roma"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
+def machine() -> dict:
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor() or _cpu_model(),
+        "cpu_model": _cpu_model(),
+    }
+
+
+def git_info() -> dict:
+    def run(*args):
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    try:
+        return {"commit": run("rev-parse", "HEAD"),
+                "dirty": bool(run("status", "--porcelain", "--untracked-files=no"))}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def base_metadata() -> dict:
+    return {
+        "command": shlex.join(["python", *sys.argv]),
+        "argv": sys.argv,
+        "python_executable": sys.executable,
+        "versions": versions(),
+        "machine": machine(),
+        "git": git_info(),
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+    }
