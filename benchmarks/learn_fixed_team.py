@@ -62,7 +62,7 @@ def env_info():
 
 
 # ---------------------------------------------------------------------------- throughput
-def throughput(num_envs: int, steps: int = 2000) -> dict:
+def throughput(num_envs: int, steps: int = 2000, train_iters: int = 30) -> dict:
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.connectors.env_to_module import FlattenObservations
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
@@ -99,6 +99,18 @@ def throughput(num_envs: int, steps: int = 2000) -> dict:
     ppo_runner.sample(num_timesteps=steps)
     out["ppo_sampling_only"] = steps / (time.perf_counter() - t)
     ppo_runner.stop()
+
+    if train_iters > 0:      # full RoMA training (sampling + 4 updates per 100 steps), alone
+        algo = roma_config("finding_home", FH_CONFIG, 0, num_envs).training(
+            num_steps_sampled_before_learning_starts=1024).build_algo()
+        while len(algo.replay) < 1024:
+            algo.train()
+        t = time.perf_counter()
+        for _ in range(train_iters):
+            algo.train()
+        out["roma_full_training"] = train_iters * algo.config.env_steps_per_cycle / (
+            time.perf_counter() - t)
+        algo.stop()
     return out
 
 
@@ -245,6 +257,8 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--time-budget-min", type=float, default=float("inf"))
     p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
+    p.add_argument("--throughput-only", action="store_true",
+                   help="only the throughput table, written to throughput.json")
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -271,6 +285,11 @@ def main(argv=None):
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     out["throughput_env_steps_per_s"] = throughput(args.num_envs)
     ray.shutdown()
+    if args.throughput_only:
+        out["status"] = "complete"
+        Path(args.out).with_name("throughput.json").write_text(json.dumps(out, indent=1))
+        print(json.dumps(out["throughput_env_steps_per_s"], indent=1))
+        return None
     save()
     parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
     if args.pp_episodes > 0:

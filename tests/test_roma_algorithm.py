@@ -156,3 +156,27 @@ def test_mixed_predator_prey_trains_with_two_agent_types(ray_session):
         assert not np.allclose(b["rewards"][prey_col], b["rewards"][pred_col])
     finally:
         algo.stop()
+
+
+def test_remote_env_runner_gets_every_module_including_shared(ray_session):
+    import torch
+
+    algo = _config().env_runners(num_env_runners=1).build_algo()
+    try:
+        for _ in range(3):
+            algo.train()
+        learner_state = algo.learner_group._learner.module.get_state(inference_only=True)
+
+        def runner_state(r):
+            return r.module.get_state()
+
+        remote = algo.env_runner_group.foreach_env_runner(runner_state,
+                                                          local_env_runner=False)[0]
+        assert set(remote) == set(learner_state)                   # __shared__ included
+        for mid, state in learner_state.items():
+            assert set(remote[mid]) == set(state)                  # inference-only keys
+            for k, v in state.items():
+                torch.testing.assert_close(torch.as_tensor(remote[mid][k]),
+                                           torch.as_tensor(v))
+    finally:
+        algo.stop()
