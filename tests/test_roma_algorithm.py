@@ -62,12 +62,13 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
         restored.stop()
 
 
-def test_tune_runs_roma(ray_session, tmp_path):
+@pytest.mark.parametrize("trainable", [RoMA, "RoMA"], ids=["class", "registered_name"])
+def test_tune_runs_roma(ray_session, tmp_path, trainable):
     from ray import tune
 
     config = _config(num_steps_sampled_before_learning_starts=50)
     results = tune.Tuner(
-        RoMA, param_space=config,
+        trainable, param_space=config,
         run_config=tune.RunConfig(stop={"training_iteration": 2},
                                   storage_path=str(tmp_path), verbose=0),
     ).fit()
