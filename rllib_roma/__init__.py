@@ -12,5 +12,5 @@ from rllib_roma.envs import make_env, register_with_rllib
 register_with_rllib()
 register_trainable("RoMA", RoMA)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 __all__ = ["SHARED_MODULE_ID", "RoMA", "RoMAConfig", "make_env"]
