@@ -4,12 +4,12 @@
    scripted and the random policy, prints mean returns, shows a roster change mid-episode
    and saves a rendered frame of each env.
 2. Trains RoMA (paper settings) on Finding Home 2g2r for ``--train-iters`` iterations of
-   100 env steps on a local, embedded Ray, printing a progress line per iteration, then
-   prints the greedy policy's normalized score before and after and checks a checkpoint
-   round trip. A few minutes is far too short to learn the task (the paper trains 150k
-   episodes); the demo shows the machinery, the benchmarks measure learning.
+   100 env steps (4 episodes each) on a local, embedded Ray, printing a progress line per
+   iteration and the greedy policy's normalized score every 50 iterations (it first dips,
+   then passes 0.8 around 1000-1300 episodes in `benchmarks/learn_fixed_team.py`), then
+   checks a checkpoint round trip. About 5 minutes on 2 cores.
 
-    python -m rllib_roma.demo [--episodes 20] [--train-iters 40] [--out demo_output]
+    python -m rllib_roma.demo [--episodes 20] [--train-iters 350] [--out demo_output]
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--out", default="demo_output")
-    parser.add_argument("--train-iters", type=int, default=40)
+    parser.add_argument("--train-iters", type=int, default=350)
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     out = Path(args.out)
@@ -96,7 +96,6 @@ def train_demo(iters: int, out: Path):
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     config = (RoMAConfig().environment("finding_home", env_config=env_config)
               .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              .training(num_steps_sampled_before_learning_starts=1000)
               .callbacks(ProgressLine).debugging(seed=0))
     algo = config.build_algo()
 
@@ -107,8 +106,11 @@ def train_demo(iters: int, out: Path):
 
     r0, s0 = score()
     print(f"== RoMA on finding_home 2g2r: {iters} iterations of 100 env steps")
-    for _ in range(iters):
+    for i in range(1, iters + 1):
         algo.train()
+        if i % 50 == 0:
+            r, sc = score()
+            print(f"   after {4 * i} episodes: greedy team return {r:.1f}, normalized {sc:.3f}")
     r1, s1 = score()
     print(f"   greedy team return {r0:.1f} -> {r1:.1f}; normalized score {s0:.3f} -> {s1:.3f} "
           "(0 = random, 1 = scripted)")
