@@ -99,11 +99,3 @@ def roma_module_spec(model_config: dict, agent_ids, observation_space, action_sp
     return MultiRLModuleSpec(multi_rl_module_class=RoMAMultiRLModule, rl_module_specs=specs,
                              inference_only=inference_only)
 
-
-def agent_module_spec(model_config, observation_space, action_space, inference_only):
-    """Spec of one new agent's module (for `Algorithm.add_module`)."""
-    from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import RoMAAgentModule
-
-    return RLModuleSpec(module_class=RoMAAgentModule, observation_space=observation_space,
-                        action_space=action_space, model_config=dict(model_config),
-                        inference_only=inference_only)
