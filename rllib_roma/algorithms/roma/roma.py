@@ -252,7 +252,3 @@ class RoMA(Algorithm):
             # DQN-style `policies=<modules in the batch>` would never sync it.
             self.env_runner_group.sync_weights(
                 from_worker_or_learner_group=self.learner_group, inference_only=True)
-
-    @classmethod
-    def get_default_policy_class(cls, config):
-        return None

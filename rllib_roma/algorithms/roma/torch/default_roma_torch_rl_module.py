@@ -41,6 +41,7 @@ from rllib_roma.algorithms.roma.torch.roma_networks import (
     PolicyNet,
     TokenEncoder,
     mix_policy,
+    mix_values,
 )
 
 
@@ -258,18 +259,18 @@ class RoMAMultiRLModule(MultiRLModule):
             raw = net.blocks(z)                                            # (N, K, A)
             logits = mix_policy(raw, weights)
         else:
-            all_heads = _apply_stacked(tab["heads"], z)                    # (N, M, A)
+            all_heads = CandidateBlocks.apply_weights(tab["heads"], z)     # (N, M, A)
             raw = all_heads[torch.arange(len(z)), tab["head_rows"][self_slot]].unsqueeze(1)
             logits = F.log_softmax(raw.squeeze(1), dim=-1)
         return (logits, raw) if with_raw else logits
 
     # ------------------------------------------------------------------ critics
     def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, actions_onehot,
-                      target=False):
+                      target=False, tab=None):
         """Per-agent features u_j of (O_j, a_j), (B, A, h), shared by both twins, and the
-        per-slot critic tables."""
+        per-slot critic tables (built here unless ``tab`` is given)."""
         encoder = self.shared.target_critic_encoder if target else self.shared.critic_encoder
-        tab = self._tables("critic", target)
+        tab = self._tables("critic", target) if tab is None else tab
         B, A = agent_slot.shape
         u = tokens.new_zeros(B, A, encoder.out[0].out_features)
         flat = valid.nonzero(as_tuple=True)
@@ -290,14 +291,13 @@ class RoMAMultiRLModule(MultiRLModule):
 
     def critic_values(self, twin, x, present, agent_slot, tab, target=False):
         critic = (self.shared.target_critics if target else self.shared.critics)[twin]
-        present = _never_empty(present)
+        z = critic.features(x, _never_empty(present))
+        B, A, _ = z.shape
+        z = z.reshape(B * A, -1)
         if self.cfg["ensemble_heads"]:
             weights = F.softmax(_lookup(tab["selector"], agent_slot), dim=-1)
-            return critic.values(x, present, weights)
-        attended, _ = critic.attention(x, x, x, key_padding_mask=~present, need_weights=False)
-        z = critic.out(x + attended)
-        B, A, _ = z.shape
-        q = _apply_stacked(tab["heads"][twin], z.reshape(B * A, -1))      # (B*A, M, 1)
+            return mix_values(critic.blocks(z), weights.reshape(B * A, -1)).reshape(B, A)
+        q = CandidateBlocks.apply_weights(tab["heads"][twin], z)           # (B*A, M, 1)
         rows = tab["head_rows"][agent_slot.clamp_min(0)].reshape(-1)
         return q[torch.arange(B * A), rows, 0].reshape(B, A)
 
@@ -366,12 +366,6 @@ def _never_empty(present):
 
 def _stack_heads(heads: list[CandidateBlocks]):
     return tuple(torch.cat([getattr(h, n) for h in heads]) for n in ("w1", "b1", "w2", "b2"))
-
-
-def _apply_stacked(weights, z):
-    w1, b1, w2, b2 = weights
-    h = F.relu(torch.einsum("ni,kih->nkh", z, w1) + b1)
-    return torch.einsum("nkh,kho->nko", h, w2) + b2
 
 
 __all__ = ["RoMAAgentModule", "RoMAMultiRLModule", "RoMASharedModule", "exploration_epsilon"]

@@ -101,8 +101,14 @@ class CandidateBlocks(nn.Module):
                 nn.init.kaiming_uniform_(w.data[k].T, a=5 ** 0.5)
 
     def forward(self, z):
-        h = F.relu(torch.einsum("ni,kih->nkh", z, self.w1) + self.b1)
-        return torch.einsum("nkh,kho->nko", h, self.w2) + self.b2
+        return self.apply_weights((self.w1, self.b1, self.w2, self.b2), z)
+
+    @staticmethod
+    def apply_weights(weights, z):
+        """The K blocks given as stacked (w1, b1, w2, b2), e.g. one head per agent."""
+        w1, b1, w2, b2 = weights
+        h = F.relu(torch.einsum("ni,kih->nkh", z, w1) + b1)
+        return torch.einsum("nkh,kho->nko", h, w2) + b2
 
 
 def mix_policy(block_logits, block_weights):
@@ -153,10 +159,8 @@ class CriticNet(nn.Module):
                                        else [])
         return F.relu(self.with_action(torch.cat(parts, dim=-1)))
 
-    def values(self, x, present, block_weights):
-        """x (B, A, h), present (B, A) bool, block_weights (B, A, K) → q (B, A)."""
+    def features(self, x, present):
+        """Attention across the present agents: x (B, A, h), present (B, A) bool →
+        value features z (B, A, value_feature_dim)."""
         attended, _ = self.attention(x, x, x, key_padding_mask=~present, need_weights=False)
-        z = self.out(x + attended)
-        B, A, _ = z.shape
-        q = mix_values(self.blocks(z.reshape(B * A, -1)), block_weights.reshape(B * A, -1))
-        return q.reshape(B, A)
+        return self.out(x + attended)

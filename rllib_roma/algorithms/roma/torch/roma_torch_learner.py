@@ -148,7 +148,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
         with torch.no_grad():
             x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
-        u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, valid, actions_pi)
+        u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, valid, actions_pi, tab=tab)
         x_pi = m.critic_action_inputs(0, u_pi, actions_pi, slot, tab)
         # Replica r: agent r acts with its policy, every other agent as replayed.
         eye = torch.eye(A, dtype=torch.bool, device=tok.device)[None, :, :, None]
