@@ -55,7 +55,7 @@ class TeamParticleEnv(ParallelEnv):
     def __init__(self, team_sizes: dict[str, int], capacity: int | dict[str, int] = 8,
                  max_cycles: int = 25, continuous_actions: bool = False,
                  schedule: list[dict] | None = None, dropout_prob: float = 0.0,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, members: list[str] | None = None):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
                 f"render_mode {render_mode!r} is not allowed; allowed: "
@@ -66,6 +66,10 @@ class TeamParticleEnv(ParallelEnv):
         if not isinstance(dropout_prob, (int, float)) or not 0.0 <= dropout_prob <= 1.0:
             raise ValueError(f"dropout_prob is {dropout_prob!r}; it must be in [0, 1]")
         self.roster = Roster(team_sizes, capacity, self.TEAMS)
+        if members is not None:
+            # An explicit roster (e.g. written into env_config by a trainer after joins and
+            # leaves) wins over the team sizes.
+            self.roster.set_members(members)
         self.max_cycles = max_cycles
         self.continuous_actions = bool(continuous_actions)
         self.dropout_prob = float(dropout_prob)
@@ -154,25 +158,34 @@ class TeamParticleEnv(ParallelEnv):
                 for t in self.TEAMS}
 
     # ================================================================ roster changes
-    def add_agent(self, team: str, mid_episode: bool = False) -> str:
+    def add_agent(self, team: str, mid_episode: bool = False,
+                  agent_id: str | None = None) -> str:
         """Adds one agent of ``team`` and returns its id.
 
         It joins at the next reset, or at once with ``mid_episode=True`` (first reported
-        by the next ``step()``).
+        by the next ``step()``). ``agent_id`` picks the slot (a trainer that created the
+        agent's policy first names it); default: the team's lowest free slot. A named slot
+        that was already used in the running episode joins at the next reset instead.
         """
-        return self._join(team, mid_episode, why="added")
+        return self._join(team, mid_episode, why="added", agent_id=agent_id)
 
-    def remove_agent(self, agent_id: str) -> None:
-        """The agent leaves now and does not come back (see the module docstring)."""
-        self._leave(agent_id, why="removed")
+    def remove_agent(self, agent_id: str, mid_episode: bool = True) -> None:
+        """The agent leaves and does not come back: at once (see the module docstring), or
+        with ``mid_episode=False`` at the next reset (it finishes the running episode)."""
+        self._leave(agent_id, why="removed", now=mid_episode)
 
     def _episode_running(self) -> bool:
         return bool(self._in_physics) and self.steps < self.max_cycles
 
-    def _join(self, team: str, mid_episode: bool, why: str) -> str:
+    def _join(self, team: str, mid_episode: bool, why: str, agent_id: str | None = None) -> str:
         self.roster.check_team(team)
         now = mid_episode and self._episode_running()
-        aid = self.roster.free_slot(team, exclude=self._used_this_episode if now else ())
+        if agent_id is not None:
+            self.roster.check_free(agent_id, team)
+            aid = agent_id
+            now = now and aid not in self._used_this_episode
+        else:
+            aid = self.roster.free_slot(team, exclude=self._used_this_episode if now else ())
         self.roster.members.add(aid)
         if now:
             self._spawn(aid)
@@ -181,7 +194,7 @@ class TeamParticleEnv(ParallelEnv):
             self.agents = self._ordered(set(self.agents) | {aid})
         return aid
 
-    def _leave(self, agent_id: str, why: str) -> None:
+    def _leave(self, agent_id: str, why: str, now: bool = True) -> None:
         self.roster.check_agent_id(agent_id)
         if agent_id not in self.roster.members:
             raise ValueError(
@@ -194,7 +207,7 @@ class TeamParticleEnv(ParallelEnv):
                 f"episode needs at least one; add another agent first"
             )
         self.roster.members.discard(agent_id)
-        if agent_id in self._in_physics:
+        if now and agent_id in self._in_physics:
             self._depart(agent_id, why)
 
     def _check_schedule_fits(self) -> None:

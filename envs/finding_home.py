@@ -38,7 +38,8 @@ class FindingHomeEnv(TeamParticleEnv):
                 observation shape, not the number of agents present.
             collision_penalty: c in the reward, per overlapping pair per step.
             **kwargs: max_cycles (25), continuous_actions (False), schedule, dropout_prob,
-                render_mode — see `TeamParticleEnv`.
+                render_mode, members (explicit roster, wins over the team sizes)
+                — see `TeamParticleEnv`.
         """
         if not isinstance(collision_penalty, (int, float)) or collision_penalty < 0:
             raise ValueError(f"collision_penalty is {collision_penalty!r}; it must be >= 0")

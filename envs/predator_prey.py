@@ -50,7 +50,8 @@ class PredatorPreyEnv(TeamParticleEnv):
             num_obstacles: fixed obstacles (landmarks), >= 0.
             capacity: slots per team (int or {"predator": n, "prey": m}).
             **kwargs: max_cycles (25), continuous_actions, schedule, dropout_prob,
-                render_mode — see `TeamParticleEnv`.
+                render_mode, members (explicit roster, wins over the team sizes)
+                — see `TeamParticleEnv`.
         """
         if isinstance(num_obstacles, bool) or not isinstance(num_obstacles, int) \
                 or num_obstacles < 0:

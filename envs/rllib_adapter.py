@@ -60,13 +60,14 @@ class RLlibTeamEnv(MultiAgentEnv):
         return obs, rewards, terminateds, truncateds, infos
 
     # Roster changes, forwarded (e.g. from `env_runner.env.envs[i].unwrapped.add_agent`).
-    def add_agent(self, team: str, mid_episode: bool = False) -> str:
-        aid = self.par_env.add_agent(team, mid_episode=mid_episode)
+    def add_agent(self, team: str, mid_episode: bool = False,
+                  agent_id: str | None = None) -> str:
+        aid = self.par_env.add_agent(team, mid_episode=mid_episode, agent_id=agent_id)
         self.agents = list(self.par_env.agents)
         return aid
 
-    def remove_agent(self, agent_id: str) -> None:
-        self.par_env.remove_agent(agent_id)
+    def remove_agent(self, agent_id: str, mid_episode: bool = True) -> None:
+        self.par_env.remove_agent(agent_id, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)
 
     def render(self):

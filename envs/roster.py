@@ -77,6 +77,28 @@ class Roster:
                 f"(see `possible_agents`)"
             )
 
+    def set_members(self, members) -> None:
+        """Replaces the members with an explicit list of slot ids (validated first)."""
+        if isinstance(members, str) or not isinstance(members, Iterable):
+            raise ValueError(f"members must be a list of agent ids, got {members!r}")
+        members = list(members)
+        for aid in members:
+            self.check_agent_id(aid)
+        if len(set(members)) != len(members):
+            raise ValueError(f"members {members} names an agent id twice")
+        if not members:
+            raise ValueError("members is empty; an episode needs at least one agent")
+        self.members = set(members)
+
+    def check_free(self, agent_id, team: str) -> None:
+        """``agent_id`` is a slot of ``team`` that is not a member now."""
+        self.check_agent_id(agent_id)
+        if self.team_of[agent_id] != team:
+            raise ValueError(f"agent id {agent_id!r} is a slot of team "
+                             f"{self.team_of[agent_id]!r}, not of {team!r}")
+        if agent_id in self.members:
+            raise ValueError(f"cannot add {agent_id!r}: it is already in the roster")
+
     # ----------------------------------------------------------------- queries
     def sorted_members(self) -> list[str]:
         return sorted(self.members, key=self.slot_index.__getitem__)

@@ -9,7 +9,7 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 
 
 def progress_line(result: dict) -> str:
-    """One line per iteration: team return, env steps/s, critic and actor loss."""
+    """One line per iteration: phase, roster, return, env steps/s, critic and actor loss."""
     er = result.get("env_runners", {})
     per_agent = er.get("agent_episode_returns_mean") or {}
     ret = float(np.mean(list(per_agent.values()))) if per_agent else float("nan")
@@ -21,7 +21,13 @@ def progress_line(result: dict) -> str:
         v = learner.get(key)
         return float("nan") if v is None else float(v)
 
-    return (f"iter {result.get('training_iteration', 0):5d} | "
+    dyn = result.get("dynamic_agents") or {}
+    phase = {"train": "train", "few_shot": "few-shot", "fine_tune": "fine-tune"}.get(
+        dyn.get("phase"), "?")
+    if dyn.get("few_shot_episodes_left") is not None:
+        phase += f" ({dyn['few_shot_episodes_left']} ep left)"
+    return (f"iter {result.get('training_iteration', 0):5d} | {phase:<22} | "
+            f"{dyn.get('roster', '?'):<16} | "
             f"env steps {int(er.get('num_env_steps_sampled_lifetime', 0) or 0):8d} | "
             f"return/agent {ret:8.2f} | env steps/s {steps / dt:7.1f} | "
             f"critic loss {num('critic_loss'):8.4f} | actor loss {num('actor_loss'):8.4f}")
@@ -32,3 +38,19 @@ class ProgressLine(RLlibCallback):
 
     def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
         print(progress_line(result), flush=True)
+
+
+class DynamicAgentsCallback(RLlibCallback):
+    """Drives `RoMA`'s roster after every iteration: schedule joins/leaves that came due
+    (new module ids, few-shot freeze), the end of a few-shot phase, long absences.
+
+    `on_train_result` runs synchronously in the driver (`Algorithm.log_result`), where
+    `add_module`/`remove_module` are safe. `RoMAConfig` always keeps this callback first.
+    """
+
+    def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
+        dyn = getattr(algorithm, "dynamic_agents", None)
+        if dyn is None:
+            return
+        dyn.on_iteration_end()
+        result["dynamic_agents"] = dyn.metrics()

@@ -99,3 +99,19 @@ def roma_module_spec(model_config: dict, agent_ids, observation_space, action_sp
     return MultiRLModuleSpec(multi_rl_module_class=RoMAMultiRLModule, rl_module_specs=specs,
                              inference_only=inference_only)
 
+
+
+def agent_module_spec(model_config: dict, env, inference_only: bool) -> RLModuleSpec:
+    """The spec of one agent's module, for `Algorithm.add_module` at runtime.
+
+    ``inference_only=True``: the env runners build it from this spec as is (RLlib sets it
+    False on the learners' copy, `core/learner/learner.py:836`); the full model config is
+    given here because runtime specs do not get ``config.model_config`` merged in.
+    """
+    from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import RoMAAgentModule
+
+    first = env.possible_agents[0]
+    return RLModuleSpec(module_class=RoMAAgentModule,
+                        observation_space=env.observation_spaces[first],
+                        action_space=env.action_spaces[first],
+                        model_config=dict(model_config), inference_only=inference_only)

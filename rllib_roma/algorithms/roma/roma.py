@@ -8,12 +8,19 @@ Training loop (paper VI.B), one `training_step` = one cycle::
       critic_updates_per_cycle (4) × learner_group.update(batch of 1024 joint rows)
           every policy_delay-th (2nd) update also steps the policies and the targets
       push all modules' weights (the shared one included) to every env runner
+    DynamicAgentsCallback.on_train_result: schedule joins/leaves that came due, end of a
+      few-shot phase, removal of long-absent modules (`dynamic_agents.py`)
+
+Agents join and leave through `RoMA.add_agents` / `RoMA.remove_agents`, the env's
+``schedule`` or random ``dropout_prob``; see `dynamic_agents.py` for the order of events
+that guarantees a module exists on every env runner before its agent's first step.
 """
 
 from __future__ import annotations
 
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.env_context import EnvContext
 from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
@@ -33,8 +40,14 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
     map_agent_to_own_module,
     roma_module_spec,
 )
+from rllib_roma.algorithms.roma.dynamic_agents import (
+    ADAPTATION_MODES,
+    NEW_AGENT_INITS,
+    DynamicAgents,
+)
 from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
 from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+from rllib_roma.callbacks import DynamicAgentsCallback
 
 REWARD_MODES = ("own", "team", "global")
 
@@ -52,6 +65,15 @@ ROMA_DEFAULTS = dict(
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
     exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
     exploration_timesteps=50_000,
+)
+
+# Agents joining and leaving (paper V). All are `RoMAConfig.dynamic_agents(...)` kwargs.
+DYNAMIC_AGENTS_DEFAULTS = dict(
+    few_shot_episodes=1000,                  # paper: 1k
+    adaptation_mode="few_shot_fine_tune",    # or "few_shot": old weights stay frozen
+    new_agent_init="mean",                   # or "random" (benchmarks/adaptation.py)
+    remove_module_after_episodes=None,       # None: keep a departed agent's module
+    agent_schedule=None,                     # env_config["schedule"] is moved here
 )
 
 
@@ -75,8 +97,9 @@ class RoMAConfig(AlgorithmConfig):
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or RoMA)
-        for k, v in ROMA_DEFAULTS.items():
+        for k, v in {**ROMA_DEFAULTS, **DYNAMIC_AGENTS_DEFAULTS}.items():
             setattr(self, k, v)
+        self.callbacks_class = [DynamicAgentsCallback]
         self.gamma = 0.99
         self.train_batch_size_per_learner = 1024
         self.grad_clip = 0.5
@@ -94,6 +117,38 @@ class RoMAConfig(AlgorithmConfig):
             if v is not NotProvided:
                 setattr(self, k, v)
         return self
+
+    def dynamic_agents(self, **kwargs) -> RoMAConfig:
+        """Joins and leaves: every key of `DYNAMIC_AGENTS_DEFAULTS`.
+
+        ``few_shot_episodes``: length of the few-shot phase after a join, in episodes;
+        ``adaptation_mode``: ``"few_shot_fine_tune"`` (then everything trains again) or
+        ``"few_shot"`` (old weights stay frozen); ``new_agent_init``: ``"mean"`` of the
+        new agent's teammates or ``"random"``; ``remove_module_after_episodes``: absence
+        after which a departed agent's module is removed (None: never);
+        ``agent_schedule``: a roster schedule (the env's format, see
+        `rllib_roma.envs.schedule`) whose ``at_episode`` counts the algorithm's episodes.
+        """
+        unknown = set(kwargs) - set(DYNAMIC_AGENTS_DEFAULTS)
+        if unknown:
+            raise ValueError(f"unknown dynamic_agents setting(s) {sorted(unknown)}; allowed: "
+                             f"{sorted(DYNAMIC_AGENTS_DEFAULTS)}")
+        for k, v in kwargs.items():
+            if v is not NotProvided:
+                setattr(self, k, v)
+        return self
+
+    def callbacks(self, callbacks_class=NotProvided, **kwargs) -> RoMAConfig:
+        """As RLlib's, but `DynamicAgentsCallback` always stays first in the list."""
+        super().callbacks(callbacks_class, **kwargs)
+        self._keep_dynamic_agents_callback()
+        return self
+
+    def _keep_dynamic_agents_callback(self) -> None:
+        classes = [c for c in (self.callbacks_class if isinstance(self.callbacks_class, list)
+                               else [self.callbacks_class])
+                   if c is not DynamicAgentsCallback and c is not RLlibCallback]
+        self.callbacks_class = [DynamicAgentsCallback, *classes]
 
     # ------------------------------------------------------------------ env facts
     def make_probe_env(self):
@@ -162,6 +217,7 @@ class RoMAConfig(AlgorithmConfig):
 
     def validate(self) -> None:
         self._validate_roma()
+        self._validate_dynamic_agents()
         probe = self.make_probe_env()
         self.roma_model_config(probe)            # env spaces: entity tokens, Discrete actions
         if not self.is_multi_agent:
@@ -170,6 +226,38 @@ class RoMAConfig(AlgorithmConfig):
                              policy_mapping_fn=map_agent_to_own_module,
                              policies_to_train=None)
         super().validate()
+
+    def _validate_dynamic_agents(self) -> None:
+        if isinstance(self.few_shot_episodes, bool) or not isinstance(
+                self.few_shot_episodes, int) or self.few_shot_episodes < 0:
+            raise ValueError(f"few_shot_episodes={self.few_shot_episodes!r} is not allowed; "
+                             "it must be an int >= 0 (episodes)")
+        after = self.remove_module_after_episodes
+        if after is not None and (isinstance(after, bool) or not isinstance(after, int)
+                                  or after < 0):
+            raise ValueError(f"remove_module_after_episodes={after!r} is not allowed; it "
+                             "must be None (keep) or an int >= 0 (episodes)")
+        for name, allowed in (("adaptation_mode", ADAPTATION_MODES),
+                              ("new_agent_init", NEW_AGENT_INITS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; allowed: "
+                                 f"{list(allowed)}")
+        # The env's own schedule would add agents inside the env runners, before their
+        # modules exist there (RLlib: bare AssertionError, multi_agent_episode.py:520):
+        # the algorithm takes it over and applies it from the driver.
+        env_config = dict(self.env_config or {})
+        if "schedule" in env_config:
+            if self.agent_schedule is not None:
+                raise ValueError("a roster schedule is given twice (env_config['schedule'] "
+                                 "and dynamic_agents(agent_schedule=...)); give one")
+            self.make_probe_env()                 # the env validates the schedule
+            self.agent_schedule = env_config.pop("schedule")
+            self.env_config = env_config
+        elif self.agent_schedule is not None:
+            self.env_config = {**env_config, "schedule": self.agent_schedule}
+            self.make_probe_env()
+            self.env_config = env_config
+        self._keep_dynamic_agents_callback()
 
     def _validate_roma(self) -> None:
         def positive_int(name, minimum=1):
@@ -222,6 +310,38 @@ class RoMA(Algorithm):
                                         mc["num_tokens"], mc["token_dim"],
                                         seed=self.config.seed)
         self._assembler = EpisodeAssembler()
+        self.dynamic_agents = DynamicAgents(self)
+        self.dynamic_agents.on_iteration_end()        # schedule entries at episode 0
+
+    # ------------------------------------------------------------------ agents join / leave
+    def add_agents(self, team: str, count: int = 1, *, mid_episode: bool = False) -> list[str]:
+        """Adds ``count`` agents of ``team`` (lowest free slots) and returns their ids.
+
+        A new id gets its module on the learner(s) and every env runner before its first
+        step, then a few-shot phase starts (`RoMAConfig.dynamic_agents`). An id whose
+        module was kept (it left earlier) simply returns. They join at the envs' next
+        reset, or during the running episodes with ``mid_episode=True``.
+        """
+        return self.dynamic_agents.add_agents(team, count, mid_episode=mid_episode)
+
+    def remove_agents(self, agent_ids, *, mid_episode: bool = True) -> None:
+        """The agents leave: at once (``mid_episode=True``) or at the envs' next reset.
+        Their modules are kept (see ``remove_module_after_episodes``)."""
+        self.dynamic_agents.remove_agents(agent_ids, mid_episode=mid_episode)
+
+    def drop_open_episodes(self) -> None:
+        """Forgets unfinished episode chunks (after RLlib reset the runners' episodes)."""
+        self._assembler = EpisodeAssembler()
+
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        state["dynamic_agents"] = self.dynamic_agents.get_state()
+        return state
+
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if "dynamic_agents" in state:          # same phase, budget and frozen set
+            self.dynamic_agents.set_state(state["dynamic_agents"])
 
     def training_step(self) -> None:
         cfg = self.config
@@ -231,8 +351,10 @@ class RoMA(Algorithm):
                 concat=True, sample_timeout_s=cfg.sample_timeout_s,
                 _uses_new_env_runners=True, _return_metrics=True)
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
-        for episode in self._assembler.add(episodes):
+        finished = self._assembler.add(episodes)
+        for episode in finished:
             self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
+        self.dynamic_agents.count_episodes(len(finished))
         self.metrics.log_value("replay_rows", len(self.replay), window=1)
 
         if len(self.replay) < max(cfg.num_steps_sampled_before_learning_starts, 1):

@@ -180,6 +180,12 @@ class RoMAMultiRLModule(MultiRLModule):
             raise ValueError(f"module id {module_id!r} is not an agent slot of the env; "
                              f"allowed: the env's possible_agents") from None
 
+    def slot_has_module(self) -> torch.Tensor:
+        """(S,) bool: which agent slots have a module now."""
+        has = torch.zeros(self.cfg["num_agent_slots"], dtype=torch.bool)
+        has[[self.slot_of(m) for m in self.agent_module_ids()]] = True
+        return has
+
     def _tables(self, network: str, target: bool) -> dict[str, Any]:
         """Per-slot tables of every agent's own parameters, built differentiably.
 

@@ -11,6 +11,11 @@ Per update (one batch of joint rows, every present agent side by side):
   (raw: the candidate blocks' pre-softmax outputs);
   then Polyak-averaged targets (τ).
 
+Few-shot (paper V): `set_trainable_agents(ids)` sets ``requires_grad`` so that only those
+agents' own parameters (ID embeddings, selectors) train; the shared layers and every other
+agent stay bitwise unchanged, their Adam state included (no gradient → no step), and their
+Polyak targets stay put too. `set_trainable_agents(None)` trains everything again.
+
 Gradients: the critic loss is differentiated w.r.t. critic parameters only and the actor
 loss w.r.t. policy parameters only (`torch.autograd.grad`), so no `.grad` is ever left on a
 parameter that should not move, and an optimizer whose parameters got no gradient does
@@ -68,13 +73,50 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                     out.append((ref, p))
         return out
 
+    # ------------------------------------------------------------------ few-shot
+    def set_trainable_agents(self, agent_ids=None) -> None:
+        """Only the own parameters of ``agent_ids`` train (few-shot); None: everything.
+
+        Acts on ``requires_grad`` of exactly the parameters the optimizers hold (targets
+        are never trainable), which `trainable_parameters` then filters on.
+        """
+        allowed = None if agent_ids is None else set(agent_ids)
+        for module_id, names in self._module_optimizers.items():
+            train = allowed is None or module_id in allowed
+            for name in names:
+                for ref in self._optimizer_parameters[self._named_optimizers[name]]:
+                    self._params[ref].requires_grad_(train)
+
+    def frozen_module_ids(self) -> list[str]:
+        """Modules none of whose parameters may train now."""
+        return [mid for mid, names in self._module_optimizers.items()
+                if not any(self._params[ref].requires_grad for name in names
+                           for ref in self._optimizer_parameters[self._named_optimizers[name]])]
+
+    @torch.no_grad()
+    def init_agent_modules(self, agent_ids, reference_ids, method: str) -> None:
+        """Initialises new agents' own parameters (online and target).
+
+        ``"random"``: as built (embedding ~ N(0, 1), selectors 0 = uniform mix).
+        ``"mean"``: the mean of the ``reference_ids`` agents' parameters (the caller passes
+        the new agent's teammates), so it starts acting like its team.
+        """
+        if method == "random" or not reference_ids:
+            return
+        m = self.module
+        refs = [m[r] for r in reference_ids]
+        for aid in agent_ids:
+            new = m[aid]
+            for name, p in new.named_parameters():
+                p.copy_(torch.stack([dict(r.named_parameters())[name] for r in refs]).mean(0))
+
     # ------------------------------------------------------------------ losses
     def compute_losses(self, *, fwd_out, batch, **kwargs):
         b = batch[SHARED_MODULE_ID]
         m, cfg = self.module, self.config
         shared = m.shared
         n_actions = m.cfg["num_actions"]
-        slot = b["agent_slot"].long()
+        slot = self._present_slots(b["agent_slot"].long())
         valid = slot >= 0
         tok, msk = b["obs_tokens"].float(), b["obs_mask"].bool()
         token_slot = b["token_slot"].long()
@@ -112,7 +154,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         """y_i = r_i + γ · min_twin Q'_i(O', a') for agents still present after the step
         (a'_j: hard Gumbel-softmax sample of j's target policy), y_i = r_i otherwise."""
         m, cfg = self.module, self.config
-        slot = b["agent_slot"].long()
+        slot = self._present_slots(b["agent_slot"].long())
         valid = slot >= 0
         ntok, nmsk = b["next_tokens"].float(), b["next_mask"].bool()
         token_slot = b["token_slot"].long()
@@ -130,6 +172,12 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         q_next = torch.stack([self._q(twin, u_next, tab_next, slot, next_valid, a_next,
                                       target=True) for twin in range(2)]).min(0)[0]
         return rewards + cfg.gamma * torch.where(bootstrap, q_next, torch.zeros_like(q_next))
+
+    def _present_slots(self, slot):
+        """Replay columns of agents whose module was removed (`remove_module` after a long
+        absence) read as empty: their rows stay usable, with that agent masked out."""
+        has = self.module.slot_has_module().to(slot.device)
+        return torch.where(has[slot.clamp_min(0)] & (slot >= 0), slot, torch.full_like(slot, -1))
 
     def _q(self, twin, u, tab, slot, present, actions_onehot, target=False):
         m = self.module
@@ -200,7 +248,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
 
     @torch.no_grad()
     def update_targets(self, tau: float) -> None:
-        """Polyak: target ← (1 − τ)·target + τ·online, for shared and per-agent weights."""
+        """Polyak: target ← (1 − τ)·target + τ·online, for shared and per-agent weights;
+        targets of frozen (few-shot) parameters stay as they are."""
         m = self.module
         pairs = [(m.shared.policy, m.shared.target_policy),
                  (m.shared.critic_encoder, m.shared.target_critic_encoder),
@@ -208,13 +257,15 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         for mid in m.agent_module_ids():
             a = m[mid]
             for name, t in a.target.items():
-                t.lerp_(getattr(a, name), tau)
+                if getattr(a, name).requires_grad:
+                    t.lerp_(getattr(a, name), tau)
             if hasattr(a, "policy_head"):
                 pairs += [(a.policy_head, a.target_policy_head),
                           (a.critic_heads, a.target_critic_heads)]
         for online, target in pairs:
             for p, t in zip(online.parameters(), target.parameters(), strict=True):
-                t.lerp_(p, tau)
+                if p.requires_grad:
+                    t.lerp_(p, tau)
 
 
 def _detached(value):

@@ -1,0 +1,85 @@
+"""Stage 1 of the adaptation benchmark: train Finding Home 2g2r models, one per seed.
+
+    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 1500
+
+Same settings as the fixed-team benchmark (`learn_fixed_team.py`: RoMAConfig defaults, 4
+envs per runner). Saves each seed's learner module weights (numpy state of every module,
+``__shared__`` included) to ``benchmarks/results/.pretrained/2g2r_seed<s>.pkl``
+(gitignored: a weight dump is an artifact, not a result) and the seed's greedy normalized
+score to ``benchmarks/results/pretrain_2g2r.json``. Weights rather than a full checkpoint:
+the adaptation runs rebuild the algorithm with their own settings and load these.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pickle
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from run_metadata import base_metadata  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+PRETRAINED = RESULTS / ".pretrained"
+FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
+
+
+def weights_path(seed: int) -> Path:
+    return PRETRAINED / f"2g2r_seed{seed}.pkl"
+
+
+def pretrain(seed: int, episodes: int, num_envs: int = 4) -> dict:
+    from rllib_roma import RoMAConfig
+    from rllib_roma.anchors import normalized_score
+    from rllib_roma.evaluation import evaluate
+
+    algo = (RoMAConfig().environment("finding_home", env_config=FH_2G2R)
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .debugging(seed=seed)).build_algo()
+    t0, done = time.perf_counter(), 0
+    while done < episodes:
+        result = algo.train()
+        done = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
+        if result["training_iteration"] % 50 == 0:
+            print(f"[pretrain seed {seed}] episodes {done}", flush=True)
+    module = algo.learner_group._learner.module
+    ev = evaluate(module, "finding_home", FH_2G2R, episodes=20)
+    score = normalized_score("finding_home", "2g2r", ev["team_return"]["green"])
+    state = algo.learner_group.get_state(components="learner/rl_module")
+    PRETRAINED.mkdir(parents=True, exist_ok=True)
+    weights_path(seed).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
+    out = {"episodes": done, "train_seconds": round(time.perf_counter() - t0, 1),
+           "greedy_team_return": ev["team_return"]["green"], "normalized_score": score}
+    print(f"[pretrain seed {seed}] {out}", flush=True)
+    algo.stop()
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--episodes", type=int, default=1500)
+    args = p.parse_args(argv)
+    import ray
+    import torch
+
+    import rllib_roma  # noqa: F401
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    path = RESULTS / "pretrain_2g2r.json"
+    out = {**base_metadata(), "episodes": args.episodes, "seeds": {}}
+    for seed in args.seeds:
+        out["seeds"][str(seed)] = pretrain(seed, args.episodes)
+        path.write_text(json.dumps(out, indent=1))
+    ray.shutdown()
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    main()

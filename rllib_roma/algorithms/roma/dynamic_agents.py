@@ -1,0 +1,260 @@
+"""Agents joining and leaving a running RoMA training (paper V), driven from the driver.
+
+Why the driver owns every roster change: an agent id that reaches an env runner before its
+module exists there fails deep inside RLlib (bare ``AssertionError``,
+`env/multi_agent_episode.py:520`). So a join is always, in this order:
+
+1. pick the slot ids on the driver's copy of the roster (validated: unknown team, past
+   capacity, ... raise one ``ValueError`` before anything changes);
+2. ``Algorithm.add_module`` on the learner(s) and every env runner (spec built
+   ``inference_only=True`` for the runners, linked to ``__shared__`` by
+   `RoMAMultiRLModule.add_module`);
+3. initialise the new agent's embedding and selectors on the learner(s) (``new_agent_init``)
+   and freeze everything else for the few-shot phase;
+4. push the learner's weights to every env runner *without* ``weights_seq_no``: the sync
+   inside ``add_module`` is a no-op for a module that was just built, because the runner
+   ignores a state whose sequence number is not newer (`env/multi_agent_env_runner.py:771`,
+   ray-project/ray#61960);
+5. only then tell the live envs (``add_agent(team, agent_id=...)``) and write the roster
+   into ``config.env_config["members"]``, so recreated or restored runners agree.
+
+The env's own ``schedule`` (in ``env_config``) is taken over by the algorithm
+(`RoMAConfig.validate` moves it here): ``at_episode`` counts the episodes the algorithm
+has finished, all env runners together; an entry with ``at_step`` joins during the running
+episodes. Dropout (``dropout_prob``) stays inside the envs: the same ids come back at the
+next episode, their modules exist, nothing here is triggered.
+
+Phases (``phase``): ``"train"``; ``"few_shot"`` after a join (only the new agents' own
+parameters train, for ``few_shot_episodes`` episodes); then ``"fine_tune"`` (everything
+trains; mode ``few_shot_fine_tune``) or staying ``"few_shot"`` (mode ``few_shot``: old
+weights stay frozen, the joined agents keep training theirs). A join during a phase adds
+its agents to the trainable set and restarts the budget from that join, so every joiner
+gets at least ``few_shot_episodes`` before the shared weights move again.
+
+A returning agent (its slot's module was kept) rejoins without a few-shot phase. A module
+whose agent has been absent ``remove_module_after_episodes`` episodes is removed; replay
+rows that contain it then read it as masked (see the learner).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
+
+from rllib_roma.algorithms.roma.default_roma_rl_module import (
+    SHARED_MODULE_ID,
+    agent_module_spec,
+)
+from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
+
+ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
+NEW_AGENT_INITS = ("mean", "random")
+PHASES = ("train", "few_shot", "fine_tune")
+
+
+class DynamicAgents:
+    """The roster, the few-shot phase and their bookkeeping for one `RoMA` algorithm."""
+
+    def __init__(self, algo):
+        self.algo = algo
+        cfg = algo.config
+        probe = cfg.make_probe_env()
+        self._env = probe.par_env                          # roster rules, spaces, teams
+        self.roster = copy.deepcopy(self._env.roster)
+        self.schedule: list[ScheduleEntry] = parse_schedule(
+            cfg.agent_schedule, self._env.TEAMS, self._env.possible_agents,
+            self._env.max_cycles)
+        self.next_entry = 0
+        self.episodes = 0                 # finished episodes, all env runners
+        self.phase = "train"
+        self.phase_ends_at: int | None = None
+        self.learning: list[str] = []     # agents that train while the rest is frozen
+        self.absent_since: dict[str, int] = {}
+        self.events: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def members(self) -> list[str]:
+        return self.roster.sorted_members()
+
+    def team_counts(self) -> dict[str, int]:
+        return {t: sum(1 for m in self.roster.members if self.roster.team_of[m] == t)
+                for t in self._env.TEAMS}
+
+    def roster_label(self) -> str:
+        """E.g. "3 green + 2 red"."""
+        return " + ".join(f"{n} {t}" for t, n in self.team_counts().items())
+
+    def remaining_few_shot_episodes(self) -> int | None:
+        if self.phase != "few_shot" or self.phase_ends_at is None:
+            return None
+        return max(0, self.phase_ends_at - self.episodes)
+
+    def module_ids(self) -> list[str]:
+        return [m for m in self.algo.config.policies if m != SHARED_MODULE_ID]
+
+    # ------------------------------------------------------------------ joins
+    def add_agents(self, team: str, count: int = 1, *, mid_episode: bool = False,
+                   source: str = "python") -> list[str]:
+        """Adds ``count`` agents of ``team``; returns their ids. See the module docstring."""
+        if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+            raise ValueError(f"count={count!r} is not allowed; it must be an int >= 1")
+        trial = copy.deepcopy(self.roster)
+        ids = []
+        for _ in range(count):                 # all checks before anything changes
+            aid = trial.free_slot(team)
+            trial.members.add(aid)
+            ids.append(aid)
+        new = [a for a in ids if a not in self.module_ids()]
+        returning = [a for a in ids if a not in new]
+        for aid in new:
+            self.algo.add_module(aid, agent_module_spec(self.algo.roma_model_config,
+                                                        self._env, inference_only=True))
+        if new:
+            self._start_few_shot(new, team)
+        self._push_weights()
+        self._on_envs(lambda env: [env.add_agent(team, mid_episode=mid_episode, agent_id=a)
+                                   for a in ids])
+        self.roster = trial
+        for aid in ids:
+            self.absent_since.pop(aid, None)
+        self._write_env_config()
+        self._log("join", ids, source, new=new, returning=returning)
+        return ids
+
+    def _start_few_shot(self, new: list[str], team: str) -> None:
+        cfg = self.algo.config
+        teammates = [m for m in self.members if self.roster.team_of[m] == team]
+        reference = teammates or self.members
+        self.algo.learner_group.foreach_learner(
+            lambda lrn, _n=new, _r=reference, _m=cfg.new_agent_init:
+            lrn.init_agent_modules(_n, _r, _m))
+        self.learning = sorted(set(self.learning) | set(new))
+        self.phase = "few_shot"
+        self.phase_ends_at = self.episodes + cfg.few_shot_episodes
+        self._apply_freeze()
+
+    # ------------------------------------------------------------------ leaves
+    def remove_agents(self, agent_ids, *, mid_episode: bool = True,
+                      source: str = "python") -> None:
+        """The agents leave (at once, or at the next reset); their modules are kept."""
+        if isinstance(agent_ids, str):
+            agent_ids = [agent_ids]
+        agent_ids = list(agent_ids)
+        trial = copy.deepcopy(self.roster)
+        for aid in agent_ids:                  # all checks before anything changes
+            trial.check_agent_id(aid)
+            if aid not in trial.members:
+                raise ValueError(f"cannot remove {aid!r}: it is not in the roster; current "
+                                 f"members: {trial.sorted_members()}")
+            if len(trial.members) == 1:
+                raise ValueError(f"cannot remove {aid!r}: it is the last agent in the roster "
+                                 "and an episode needs at least one; add another agent first")
+            trial.members.discard(aid)
+        self._on_envs(lambda env: [env.remove_agent(a, mid_episode=mid_episode)
+                                   for a in agent_ids])
+        self.roster = trial
+        for aid in agent_ids:
+            self.absent_since[aid] = self.episodes
+        self._write_env_config()
+        self._log("leave", agent_ids, source)
+
+    def _remove_long_absent(self) -> None:
+        after = self.algo.config.remove_module_after_episodes
+        if after is None:
+            return
+        for aid, since in sorted(self.absent_since.items()):
+            if self.episodes - since >= after and aid in self.module_ids():
+                self.algo.remove_module(aid)
+                # RLlib resets the runners' ongoing episodes on `remove_module`
+                # (`algorithm.py:2716`): their open chunks never finish.
+                self.algo.drop_open_episodes()
+                self.learning = [a for a in self.learning if a != aid]
+                del self.absent_since[aid]
+                self._log("remove_module", [aid], "absence")
+
+    # ------------------------------------------------------------------ per iteration
+    def count_episodes(self, n: int) -> None:
+        self.episodes += n
+
+    def on_iteration_end(self) -> None:
+        """Schedule entries that came due, the end of a few-shot phase, long absences."""
+        while self.next_entry < len(self.schedule) and \
+                self.schedule[self.next_entry].at_episode <= self.episodes:
+            entry = self.schedule[self.next_entry]
+            self.next_entry += 1
+            mid = entry.at_step is not None
+            if entry.leave:
+                self.remove_agents(list(entry.leave), mid_episode=mid, source="schedule")
+            for team, n in entry.join.items():
+                self.add_agents(team, n, mid_episode=mid, source="schedule")
+        if self.phase == "few_shot" and self.phase_ends_at is not None and \
+                self.episodes >= self.phase_ends_at:
+            if self.algo.config.adaptation_mode == "few_shot_fine_tune":
+                self.phase, self.learning = "fine_tune", []
+                self._apply_freeze()
+                self._log("fine_tune", [], "budget")
+            else:
+                self._log("few_shot_budget_spent", self.learning, "budget")
+            self.phase_ends_at = None
+        self._remove_long_absent()
+
+    def metrics(self) -> dict[str, Any]:
+        return {"phase": self.phase, "roster": self.roster_label(), "members": self.members,
+                "episodes": self.episodes, "learning": list(self.learning),
+                "few_shot_episodes_left": self.remaining_few_shot_episodes()}
+
+    # ------------------------------------------------------------------ plumbing
+    def _apply_freeze(self) -> None:
+        trainable = list(self.learning) if self.phase == "few_shot" else None
+        self.algo.learner_group.foreach_learner(
+            lambda lrn, _t=trainable: lrn.set_trainable_agents(_t))
+
+    def _push_weights(self) -> None:
+        # No `weights_seq_no` in the state: the runner then always applies it.
+        state = self.algo.learner_group.get_state(
+            components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}",
+            inference_only=True)[COMPONENT_LEARNER][COMPONENT_RL_MODULE]
+        self.algo.env_runner_group.foreach_env_runner(
+            lambda runner, _s=state: runner.set_state({COMPONENT_RL_MODULE: _s}))
+
+    def _on_envs(self, fn) -> None:
+        """Applies ``fn`` to every live env of every env runner (the local runner has no
+        env when remote runners exist)."""
+        def apply(runner, _fn=fn):
+            env = getattr(runner, "env", None)
+            for sub in getattr(env, "envs", []) if env is not None else []:
+                _fn(sub.unwrapped)
+        self.algo.env_runner_group.foreach_env_runner(apply)
+
+    def _write_env_config(self) -> None:
+        cfg = self.algo.config
+        cfg._is_frozen = False            # as `Algorithm.add_module` does (algorithm.py:2605)
+        cfg.env_config = {**cfg.env_config, "members": self.members}
+        cfg.freeze()
+
+    def _log(self, kind: str, ids, source: str, **extra) -> None:
+        event = {"event": kind, "agents": list(ids), "source": source,
+                 "episode": self.episodes,
+                 "iteration": self.algo.training_iteration, "roster": self.members, **extra}
+        self.events.append(event)
+
+    # ------------------------------------------------------------------ checkpoints
+    def get_state(self) -> dict[str, Any]:
+        return {"members": self.members, "next_entry": self.next_entry,
+                "episodes": self.episodes, "phase": self.phase,
+                "phase_ends_at": self.phase_ends_at, "learning": list(self.learning),
+                "absent_since": dict(self.absent_since), "events": list(self.events)}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.roster.set_members(state["members"])
+        self.next_entry = state["next_entry"]
+        self.episodes = state["episodes"]
+        self.phase = state["phase"]
+        self.phase_ends_at = state["phase_ends_at"]
+        self.learning = list(state["learning"])
+        self.absent_since = dict(state["absent_since"])
+        self.events = list(state["events"])
+        self._apply_freeze()
