@@ -101,6 +101,12 @@ class DynamicAgents:
         """Adds ``count`` agents of ``team``; returns their ids. See the module docstring."""
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
             raise ValueError(f"count={count!r} is not allowed; it must be an int >= 1")
+        self.roster.check_team(team)
+        have, cap = self.team_counts()[team], self.roster.capacity[team]
+        if have + count > cap:
+            raise ValueError(f"cannot add {count} agent(s) to team {team!r}: it has {have} "
+                             f"of {cap} slots filled, so at most {cap - have} more fit; "
+                             "raise the env's `capacity` to allow more")
         trial = copy.deepcopy(self.roster)
         ids = []
         for _ in range(count):                 # all checks before anything changes

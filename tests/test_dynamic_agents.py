@@ -1,0 +1,378 @@
+"""Agents join and leave a running RoMA training (issue 4): modules, few-shot freeze,
+leaves, dropout, checkpoints, bad input, remote env runners and a remote learner."""
+
+import numpy as np
+import pytest
+import torch
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from roma_helpers import TINY
+
+from rllib_roma import RoMA, RoMAConfig
+from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+
+FH = {"num_green": 1, "num_red": 1, "capacity": 3}
+
+
+def config(env_config=None, num_env_runners=0, **dynamic):
+    return (RoMAConfig().environment("finding_home", env_config=env_config or dict(FH))
+            .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=2)
+            .training(num_steps_sampled_before_learning_starts=100,
+                      train_batch_size_per_learner=32, critic_updates_per_cycle=2,
+                      **TINY)
+            .dynamic_agents(**{"few_shot_episodes": 8, **dynamic})
+            .debugging(seed=0))
+
+
+def learner(algo):
+    return algo.learner_group._learner
+
+
+def snapshot(lrn):
+    """Every parameter and buffer of every module, and every optimizer's state."""
+    params = {(mid, n): t.detach().clone() for mid in lrn.module.keys()
+              for n, t in lrn.module[mid].state_dict().items() if n != "critic_update_count"}
+    optim = {}
+    for name, opt in lrn._named_optimizers.items():
+        for i, st in enumerate(opt.state_dict()["state"].values()):
+            for k, v in st.items():
+                optim[(name, i, k)] = v.clone() if torch.is_tensor(v) else v
+    return params, optim
+
+
+def changed(before, after):
+    """Module ids with any parameter that differs between two snapshots."""
+    return sorted({mid for (mid, name) in before
+                   if (mid, name) in after and not torch.equal(before[(mid, name)],
+                                                               after[(mid, name)])})
+
+
+def train_until_learning(algo, iters=2):
+    result = None
+    while len(algo.replay) < algo.config.num_steps_sampled_before_learning_starts:
+        result = algo.train()
+    for _ in range(iters):
+        result = algo.train()
+    return result
+
+
+def test_few_shot_freezes_all_but_the_new_agent_bitwise_then_everything_trains(ray_session):
+    algo = config().build_algo()
+    try:
+        train_until_learning(algo)
+        assert algo.add_agents("green") == ["green_1"]
+        assert algo.dynamic_agents.phase == "few_shot"
+        lrn = learner(algo)
+        assert sorted(lrn.frozen_module_ids()) == [SHARED_MODULE_ID, "green_0", "red_0"]
+        p0, o0 = snapshot(lrn)
+        result = algo.train()                         # 4 episodes < budget of 8
+        assert result["dynamic_agents"]["phase"] == "few_shot"
+        assert result["dynamic_agents"]["few_shot_episodes_left"] == 4
+        p1, o1 = snapshot(lrn)
+        # Exactly the new agent's own parameters (online and target) moved ...
+        assert changed(p0, p1) == ["green_1"]
+        moved = {n for (mid, n) in p0 if mid == "green_1"
+                 and (mid, n) in p1 and not torch.equal(p0[(mid, n)], p1[(mid, n)])}
+        assert {"policy_embedding", "policy_selector", "critic_embedding",
+                "critic_selector"} <= moved
+        # ... and only its optimizers have any state (the old ones were not stepped).
+        assert {k for k in o1 if k not in o0 or not torch.equal(
+            torch.as_tensor(o0[k]), torch.as_tensor(o1[k]))} == \
+            {k for k in o1 if k[0].startswith("green_1_")}
+        assert all(torch.isfinite(t).all() for t in p1.values())
+
+        algo.train()                                  # 8 episodes: budget spent
+        result = algo.train()
+        assert result["dynamic_agents"]["phase"] == "fine_tune"
+        assert lrn.frozen_module_ids() == []
+        p2, _ = snapshot(lrn)
+        algo.train()
+        p3, _ = snapshot(lrn)
+        assert set(changed(p2, p3)) == {SHARED_MODULE_ID, "green_0", "green_1", "red_0"}
+    finally:
+        algo.stop()
+
+
+def test_few_shot_mode_keeps_old_weights_frozen_and_overlapping_joins_extend_the_phase(
+        ray_session):
+    algo = config(adaptation_mode="few_shot").build_algo()
+    try:
+        train_until_learning(algo, iters=0)
+        algo.add_agents("green")
+        algo.train()                                  # 4 of 8 episodes
+        algo.add_agents("red")                        # second join inside the phase
+        dyn = algo.dynamic_agents
+        assert dyn.learning == ["green_1", "red_1"]
+        assert dyn.remaining_few_shot_episodes() == 8     # restarted from the 2nd join
+        for _ in range(3):
+            algo.train()
+        assert dyn.phase == "few_shot" and dyn.remaining_few_shot_episodes() is None
+        p0, _ = snapshot(learner(algo))
+        algo.train()
+        p1, _ = snapshot(learner(algo))
+        assert changed(p0, p1) == ["green_1", "red_1"]    # mode few_shot: old stay frozen
+    finally:
+        algo.stop()
+
+
+def test_new_agent_init_mean_copies_the_teams_mean(ray_session):
+    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3}).build_algo()
+    try:
+        m = learner(algo).module
+        algo.add_agents("green")
+        expected = (m["green_0"].policy_embedding + m["green_1"].policy_embedding) / 2
+        assert torch.allclose(m["green_2"].policy_embedding, expected)
+        assert torch.allclose(m["green_2"].target["critic_selector"],
+                              (m["green_0"].target["critic_selector"]
+                               + m["green_1"].target["critic_selector"]) / 2)
+    finally:
+        algo.stop()
+
+
+class RecordAgentsWithoutModule(RLlibCallback):
+    """Counts, on the env runners, agents that step without a module there."""
+
+    def on_episode_step(self, *, episode, rl_module, metrics_logger=None, **kwargs):
+        missing = [a for a in episode.get_agents_that_stepped() if a not in rl_module]
+        metrics_logger.log_value("agents_without_module", len(missing), reduce="sum")
+
+
+def _runner_embeddings(algo, aid):
+    return algo.env_runner_group.foreach_env_runner(
+        lambda r: r.module[aid].policy_embedding.detach().numpy().copy()
+        if aid in r.module else None, local_env_runner=False)
+
+
+@pytest.mark.parametrize("mid_episode", [False, True])
+def test_new_module_with_learner_weights_on_every_remote_runner_before_first_step(
+        ray_session, mid_episode):
+    algo = config(num_env_runners=2).callbacks(RecordAgentsWithoutModule).build_algo()
+    try:
+        algo.train()
+        ids = algo.add_agents("red", mid_episode=mid_episode)
+        learner_emb = learner(algo).module[ids[0]].policy_embedding.detach().numpy()
+        on_runners = _runner_embeddings(algo, ids[0])
+        assert len(on_runners) == 2
+        # Mean init on the learner differs from the runners' own random build, so equality
+        # shows the learner's weights were pushed (add_module's own sync is a no-op).
+        for emb in on_runners:
+            np.testing.assert_array_equal(emb, learner_emb)
+        assert algo.config.env_config["members"] == ["green_0", "red_0", "red_1"]
+        seen = set()
+        for _ in range(3):
+            result = algo.train()
+            seen |= set(result["env_runners"].get("agent_episode_returns_mean", {}))
+            assert result["env_runners"].get("agents_without_module", 0) == 0
+        assert "red_1" in seen
+    finally:
+        algo.stop()
+
+
+@pytest.mark.parametrize("mid_episode", [False, True])
+def test_leave_masks_the_slot_keeps_the_module_and_a_return_needs_no_few_shot(
+        ray_session, mid_episode):
+    # 30 env steps per env and iteration: iterations end in the middle of episodes.
+    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3}).training(
+        env_steps_per_cycle=60).build_algo()
+    try:
+        train_until_learning(algo, iters=1)
+        assert any(e.unwrapped.par_env.steps % 25 for e in algo.env_runner.env.envs)
+        algo.remove_agents(["green_1"], mid_episode=mid_episode)
+        rows_before = algo.replay.num_added
+        for _ in range(3):
+            result = algo.train()
+            assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
+        assert algo.dynamic_agents.members == ["green_0", "red_0"]
+        assert algo.config.env_config["members"] == ["green_0", "red_0"]
+        assert "green_1" in learner(algo).module.keys()          # kept
+        slot = learner(algo).module.slot_of("green_1")
+        new_rows = algo.replay._data["agent_slot"][rows_before:algo.replay.num_added]
+        in_new = (new_rows == slot).any(axis=1)
+        # The episodes running at the leave hold it (up to the leave, or to their end),
+        # the later ones do not.
+        assert in_new.any() and not in_new[-25:].any()
+        terminal = algo.replay._data["terminated"][rows_before:algo.replay.num_added]
+        assert terminal[new_rows == slot].any() == mid_episode
+        phase = algo.dynamic_agents.phase
+        assert algo.add_agents("green") == ["green_1"]          # comes back, same module
+        assert algo.dynamic_agents.phase == phase
+        assert algo.dynamic_agents.events[-1]["returning"] == ["green_1"]
+    finally:
+        algo.stop()
+
+
+def test_module_removed_after_absence_and_old_replay_rows_stay_usable(ray_session):
+    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3},
+                  remove_module_after_episodes=8).build_algo()
+    try:
+        train_until_learning(algo, iters=1)
+        slot = learner(algo).module.slot_of("green_1")
+        algo.remove_agents(["green_1"])
+        for _ in range(4):
+            result = algo.train()
+        assert "green_1" not in learner(algo).module.keys()
+        assert all("green_1" not in ks for ks in algo.env_runner_group.foreach_env_runner(
+            lambda r: list(r.module.keys())))
+        assert (algo.replay._data["agent_slot"] == slot).any()   # rows with it remain
+        for _ in range(2):
+            result = algo.train()
+            assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
+        assert algo.dynamic_agents.events[-1]["event"] == "remove_module"
+    finally:
+        algo.stop()
+
+
+def test_schedule_in_env_config_is_applied_by_the_algorithm(ray_session):
+    schedule = [{"at_episode": 8, "join": {"green": 1}},
+                {"at_episode": 16, "at_step": 5, "leave": ["red_0"]}]
+    algo = config(env_config={**FH, "schedule": schedule}).build_algo()
+    try:
+        assert "schedule" not in algo.config.env_config          # taken over by RoMA
+        assert algo.config.agent_schedule == schedule
+        for _ in range(2):                        # 4 episodes per iteration
+            algo.train()
+        assert algo.dynamic_agents.members == ["green_0", "green_1", "red_0"]
+        assert algo.dynamic_agents.phase == "few_shot"
+        assert "green_1" in learner(algo).module.keys()
+        for _ in range(2):
+            algo.train()
+        assert algo.dynamic_agents.members == ["green_0", "green_1"]
+        assert [e["source"] for e in algo.dynamic_agents.events[:2]] == ["schedule"] * 2
+    finally:
+        algo.stop()
+
+
+def test_dropout_soak_200_episodes(ray_session):
+    algo = config(env_config={"num_green": 2, "num_red": 2, "capacity": 3,
+                              "dropout_prob": 0.3}).build_algo()
+    try:
+        losses = []
+        while algo.dynamic_agents.episodes < 200:
+            result = algo.train()
+            loss = result["learners"].get(SHARED_MODULE_ID, {}).get("critic_loss")
+            if loss is not None:
+                losses.append(float(loss))
+        assert len(losses) > 10 and np.all(np.isfinite(losses))
+        assert algo.dynamic_agents.events == [] and algo.dynamic_agents.phase == "train"
+        d = algo.replay._data
+        n = len(algo.replay)
+        present = d["agent_slot"][:n] >= 0
+        assert np.isfinite(d["rewards"][:n][present]).all()
+        assert np.isfinite(d["obs_tokens"][:n]).all()
+        # Dropouts are terminal transitions (no bootstrap), and there were many.
+        assert d["terminated"][:n][present].sum() > 20
+        params, _ = snapshot(learner(algo))
+        assert all(torch.isfinite(t).all() for t in params.values())
+    finally:
+        algo.stop()
+
+
+def test_checkpoint_in_the_middle_of_a_few_shot_phase_restores_the_phase(
+        ray_session, tmp_path):
+    algo = config().build_algo()
+    try:
+        train_until_learning(algo, iters=0)
+        algo.add_agents("green")
+        algo.train()
+        state = algo.dynamic_agents.metrics()
+        assert state["phase"] == "few_shot" and state["few_shot_episodes_left"] == 4
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+        weights = snapshot(learner(algo))[0]
+    finally:
+        algo.stop()
+    restored = RoMA.from_checkpoint(path)
+    try:
+        assert restored.dynamic_agents.metrics() == state
+        lrn = learner(restored)
+        assert sorted(lrn.frozen_module_ids()) == [SHARED_MODULE_ID, "green_0", "red_0"]
+        assert restored.config.env_config["members"] == ["green_0", "green_1", "red_0"]
+        p0, _ = snapshot(lrn)
+        assert changed(weights, p0) == []
+        while len(restored.replay) < restored.config.num_steps_sampled_before_learning_starts:
+            restored.train()           # the replay is not in checkpoints: refill first
+        p1, _ = snapshot(lrn)
+        assert changed(p0, p1) in ([], ["green_1"])
+        assert restored.dynamic_agents.phase in ("few_shot", "fine_tune")
+    finally:
+        restored.stop()
+
+
+def test_checkpoint_of_a_fixed_team_restores_into_a_run_that_adds_agents(
+        ray_session, tmp_path):
+    algo = config(env_config={"num_green": 2, "num_red": 2, "capacity": 3}).build_algo()
+    try:
+        train_until_learning(algo, iters=1)
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    restored = RoMA.from_checkpoint(path)
+    try:
+        assert restored.add_agents("green") == ["green_2"]
+        assert restored.add_agents("red") == ["red_2"]
+        while len(restored.replay) < restored.config.num_steps_sampled_before_learning_starts:
+            restored.train()
+        result = restored.train()
+        assert result["dynamic_agents"]["roster"] == "3 green + 3 red"
+        assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
+    finally:
+        restored.stop()
+
+
+def test_bad_roster_changes_raise_one_clear_error_and_the_run_continues(ray_session):
+    algo = config().build_algo()
+    try:
+        algo.train()
+        before = (algo.dynamic_agents.members, sorted(algo.config.policies))
+        with pytest.raises(ValueError, match=r"unknown team 'blue'; allowed teams"):
+            algo.add_agents("blue")
+        with pytest.raises(ValueError, match=r"cannot remove 'green_2': it is not in the "
+                                             r"roster"):
+            algo.remove_agents(["green_2"])
+        with pytest.raises(ValueError, match=r"unknown agent id 'green_9'"):
+            algo.remove_agents(["green_9"])
+        with pytest.raises(ValueError, match=r"cannot add 3 agent\(s\) to team 'red': it has 1 of 3 "
+                                             r"slots filled, so at most 2 more fit"):
+            algo.add_agents("red", 3)                             # past capacity
+        with pytest.raises(ValueError, match=r"count=0 is not allowed"):
+            algo.add_agents("red", 0)
+        assert (algo.dynamic_agents.members, sorted(algo.config.policies)) == before
+        assert np.isfinite(algo.train()["dynamic_agents"]["episodes"])
+    finally:
+        algo.stop()
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"adaptation_mode": "fine_tune"}, r"adaptation_mode='fine_tune' is not allowed"),
+    ({"new_agent_init": "zeros"}, r"new_agent_init='zeros' is not allowed"),
+    ({"few_shot_episodes": -1}, r"few_shot_episodes=-1 is not allowed"),
+    ({"remove_module_after_episodes": 1.5}, r"remove_module_after_episodes=1.5"),
+])
+def test_bad_dynamic_agents_settings(bad, match):
+    with pytest.raises(ValueError, match=match):
+        config(**bad).validate()
+
+
+def test_unknown_dynamic_agents_key():
+    with pytest.raises(ValueError, match=r"unknown dynamic_agents setting\(s\) \['budget'\]"):
+        RoMAConfig().dynamic_agents(budget=3)
+
+
+def test_remote_learner_freezes_and_adds_modules(ray_session):
+    algo = config().learners(num_learners=1).build_algo()
+    try:
+        train_until_learning(algo, iters=0)
+
+        def shared(lrn):
+            return {k: v.detach().clone() for k, v in
+                    lrn.module[SHARED_MODULE_ID].state_dict().items()
+                    if k != "critic_update_count"}
+
+        algo.add_agents("green")
+        before = algo.learner_group.foreach_learner(shared).result_or_errors[0].get()
+        algo.train()
+        after = algo.learner_group.foreach_learner(shared).result_or_errors[0].get()
+        assert all(torch.equal(before[k], after[k]) for k in before)
+        frozen = algo.learner_group.foreach_learner(
+            lambda lrn: sorted(lrn.frozen_module_ids())).result_or_errors[0].get()
+        assert frozen == [SHARED_MODULE_ID, "green_0", "red_0"]
+    finally:
+        algo.stop()
