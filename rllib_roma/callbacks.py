@@ -12,7 +12,9 @@ def progress_line(result: dict) -> str:
     """One line per iteration: phase, roster, return, env steps/s, critic and actor loss."""
     er = result.get("env_runners", {})
     per_agent = er.get("agent_episode_returns_mean") or {}
-    ret = float(np.mean(list(per_agent.values()))) if per_agent else float("nan")
+    # Agents that left have no recent episodes (NaN): average over those that have.
+    vals = [v for v in per_agent.values() if v is not None and np.isfinite(v)]
+    ret = float(np.mean(vals)) if vals else float("nan")
     steps = er.get("num_env_steps_sampled", 0) or 0
     dt = result.get("time_this_iter_s") or float("nan")
     learner = result.get("learners", {}).get(SHARED_MODULE_ID, {})

@@ -3,13 +3,16 @@
 1. Plays Finding Home (2 green + 2 red) and Predator-Prey (3 predators, 1 prey) with the
    scripted and the random policy, prints mean returns, shows a roster change mid-episode
    and saves a rendered frame of each env.
-2. Trains RoMA (paper settings) on Finding Home 2g2r for ``--train-iters`` iterations of
-   100 env steps (4 episodes each) on a local, embedded Ray, printing a progress line per
-   iteration and the greedy policy's normalized score every 50 iterations (it first dips,
-   then passes 0.8 around 1000-1300 episodes in `benchmarks/learn_fixed_team.py`), then
-   checks a checkpoint round trip. About 5 minutes on 2 cores.
+2. Trains RoMA (paper settings) on Finding Home on a local, embedded Ray while the team
+   changes: 2g2r for ``--initial-episodes``, then a green and a red agent join (3g3r),
+   then two more (4g4r), then red_1 leaves, ``--stage-episodes`` apart; each join runs a
+   few-shot phase of ``--few-shot-episodes`` (only the new agents' embeddings and
+   selectors train), then fine-tunes everything (`rllib_roma.join_example`). A progress
+   line per iteration shows phase, roster and return; the greedy policy's score is printed
+   at every roster change. Then a checkpoint round trip (same roster, same actions).
+   About 6 minutes on 2 cores.
 
-    python -m rllib_roma.demo [--episodes 20] [--train-iters 350] [--out demo_output]
+    python -m rllib_roma.demo [--episodes 20] [--initial-episodes 1200] [--out demo_output]
 """
 
 from __future__ import annotations
@@ -48,7 +51,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--out", default="demo_output")
-    parser.add_argument("--train-iters", type=int, default=350)
+    parser.add_argument("--initial-episodes", type=int, default=1200,
+                        help="episodes at 2g2r before the first join (0: skip training)")
+    parser.add_argument("--stage-episodes", type=int, default=100)
+    parser.add_argument("--few-shot-episodes", type=int, default=60)
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     out = Path(args.out)
@@ -79,49 +85,32 @@ def main(argv=None):
         if any(term.values()):
             print(f"   step {t + 1}: terminated {[a for a, d in term.items() if d]}; "
                   f"present now {env.agents}")
-    if args.train_iters > 0:
-        train_demo(args.train_iters, out)
+    if args.initial_episodes > 0:
+        train_demo(args, out)
     print("done")
 
 
-def train_demo(iters: int, out: Path):
+def train_demo(args, out: Path):
     import ray
 
-    from rllib_roma import RoMA, RoMAConfig
-    from rllib_roma.anchors import normalized_score
-    from rllib_roma.callbacks import ProgressLine
-    from rllib_roma.evaluation import evaluate, greedy_actions
+    from rllib_roma import RoMA
+    from rllib_roma.evaluation import greedy_actions
+    from rllib_roma.join_example import JoinStages, run_join
 
-    env_config = {"num_green": 2, "num_red": 2}
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    config = (RoMAConfig().environment("finding_home", env_config=env_config)
-              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              .callbacks(ProgressLine).debugging(seed=0))
-    algo = config.build_algo()
-
-    def score():
-        r = evaluate(algo.learner_group._learner.module, "finding_home", env_config,
-                     episodes=10)["team_return"]["green"]
-        return r, normalized_score("finding_home", "2g2r", r)
-
-    r0, s0 = score()
-    print(f"== RoMA on finding_home 2g2r: {iters} iterations of 100 env steps")
-    for i in range(1, iters + 1):
-        algo.train()
-        if i % 50 == 0:
-            r, sc = score()
-            print(f"   after {4 * i} episodes: greedy team return {r:.1f}, normalized {sc:.3f}")
-    r1, s1 = score()
-    print(f"   greedy team return {r0:.1f} -> {r1:.1f}; normalized score {s0:.3f} -> {s1:.3f} "
-          "(0 = random, 1 = scripted)")
-    obs, _ = make_env("finding_home", **env_config).reset(seed=3)
+    stages = JoinStages(args.initial_episodes, args.stage_episodes, args.few_shot_episodes)
+    print(f"== RoMA on finding_home, team changes at episodes {stages.boundaries()[:3]}")
+    algo = run_join(stages, num_envs=4, seed=0)
+    members = algo.dynamic_agents.members
+    obs, _ = make_env("finding_home", capacity=8, members=members).reset(seed=3)
     before = greedy_actions(algo.env_runner.module, obs)
     path = algo.save_to_path(str((out / "roma_checkpoint").resolve()))
     algo.stop()
     restored = RoMA.from_checkpoint(path)
     same = greedy_actions(restored.env_runner.module, obs) == before
+    print(f"   checkpoint {path}: restored with roster {restored.dynamic_agents.members} "
+          f"(phase {restored.dynamic_agents.phase}), same actions: {same}")
     restored.stop()
-    print(f"   checkpoint {path}: restored, same actions: {same}")
     ray.shutdown()
 
 

@@ -329,7 +329,8 @@ def test_bad_roster_changes_raise_one_clear_error_and_the_run_continues(ray_sess
             algo.remove_agents(["green_2"])
         with pytest.raises(ValueError, match=r"unknown agent id 'green_9'"):
             algo.remove_agents(["green_9"])
-        with pytest.raises(ValueError, match=r"cannot add 3 agent\(s\) to team 'red': it has 1 of 3 "
+        with pytest.raises(ValueError, match=r"cannot add 3 agent\(s\) to team .red.: "
+                                             r"it has 1 of 3 "
                                              r"slots filled, so at most 2 more fit"):
             algo.add_agents("red", 3)                             # past capacity
         with pytest.raises(ValueError, match=r"count=0 is not allowed"):

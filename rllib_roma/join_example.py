@@ -1,0 +1,87 @@
+"""Finding Home with a growing team: 2g2r → 3g3r → 4g4r, then one red agent leaves.
+
+Used by `tuned_examples/finding_home_join.py` (full length) and by the README's main job
+(`rllib_roma.demo`, short). The roster changes are a schedule in ``env_config`` — RoMA
+applies it from the driver (`rllib_roma/algorithms/roma/dynamic_agents.py`): each join
+creates the new agents' modules, runs a few-shot phase, then fine-tunes everything.
+
+After each stage the greedy policy plays fixed-seed episodes at the current roster; the
+team return is normalized with the anchors of `benchmarks/anchors.py` where they exist
+(2g2r, 3g3r, 4g4r; 0 = random, 1 = scripted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rllib_roma.anchors import load_anchors, normalized_score
+from rllib_roma.evaluation import evaluate
+
+
+@dataclass
+class JoinStages:
+    initial_episodes: int = 1500      # at 2g2r before the first join
+    stage_episodes: int = 1000        # after each change
+    few_shot_episodes: int = 500
+
+    def schedule(self) -> list[dict]:
+        first = self.initial_episodes
+        return [{"at_episode": first, "join": {"green": 1, "red": 1}},
+                {"at_episode": first + self.stage_episodes, "join": {"green": 1, "red": 1}},
+                {"at_episode": first + 2 * self.stage_episodes, "leave": ["red_1"]}]
+
+    def boundaries(self) -> list[int]:
+        """Episode counts at which a stage ends (the last one: the end of the run)."""
+        return [self.initial_episodes + k * self.stage_episodes for k in range(4)]
+
+
+def join_config(stages: JoinStages, num_envs: int = 4, seed: int = 0):
+    from rllib_roma import RoMAConfig
+
+    return (RoMAConfig()
+            .environment("finding_home", env_config={"num_green": 2, "num_red": 2,
+                                                     "capacity": 8,
+                                                     "schedule": stages.schedule()})
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .dynamic_agents(few_shot_episodes=stages.few_shot_episodes,
+                            adaptation_mode="few_shot_fine_tune")
+            .debugging(seed=seed))
+
+
+def greedy_score(algo, members: list[str], episodes: int = 10) -> str:
+    """"3 green + 3 red: greedy team return -81.2, normalized 0.950, per agent -13.5"."""
+    counts = {t: sum(1 for m in members if m.startswith(t + "_")) for t in ("green", "red")}
+    env_config = {**algo.config.env_config, "members": list(members)}
+    r = evaluate(algo.learner_group._learner.module, "finding_home", env_config,
+                 episodes=episodes)["team_return"]["green"]
+    size = f"{counts['green']}g{counts['red']}r"
+    line = f"{counts['green']} green + {counts['red']} red: greedy team return {r:8.2f}"
+    if size in load_anchors()["results"]["finding_home"]:
+        line += f", normalized {normalized_score('finding_home', size, r):6.3f}"
+    n = sum(counts.values())
+    return line + f", per agent {r / n:7.2f}"
+
+
+def run_join(stages: JoinStages, num_envs: int = 4, seed: int = 0):
+    """Trains through every stage; prints a progress line per iteration (phase, roster,
+    return) and the greedy score at every stage boundary. Returns the algorithm."""
+    from rllib_roma.callbacks import ProgressLine
+
+    algo = join_config(stages, num_envs, seed).callbacks(ProgressLine).build_algo()
+    dyn = algo.dynamic_agents
+    print(f"== before training: {greedy_score(algo, dyn.members)}", flush=True)
+    for end in stages.boundaries():
+        while dyn.episodes < end:
+            before, phase = dyn.members, dyn.phase
+            algo.train()
+            if dyn.members != before:
+                print(f"== {dyn.episodes} episodes, before the change: "
+                      f"{greedy_score(algo, before)}", flush=True)
+                print(f"== roster change -> {dyn.members}; new agents as initialised "
+                      f"({algo.config.new_agent_init}), before any few-shot update: "
+                      f"{greedy_score(algo, dyn.members)}", flush=True)
+            elif phase == "few_shot" and dyn.phase != "few_shot":
+                print(f"== few-shot phase over after {dyn.episodes} episodes: "
+                      f"{greedy_score(algo, dyn.members)}", flush=True)
+    print(f"== end, {dyn.episodes} episodes: {greedy_score(algo, dyn.members)}", flush=True)
+    return algo
