@@ -15,6 +15,10 @@ def _runner(env_config):
     cfg = (RoMAConfig().environment("finding_home", env_config=env_config)
            .env_runners(num_env_runners=0, num_envs_per_env_runner=2).training(**TINY))
     cfg.validate()
+    # RoMA's validate() hands an env schedule to the algorithm's driver; this bare runner
+    # (random actions, no algorithm) lets the envs apply it themselves.
+    if cfg.agent_schedule is not None:
+        cfg.env_config = {**cfg.env_config, "schedule": cfg.agent_schedule}
     return MultiAgentEnvRunner(config=cfg), cfg
 
 

@@ -120,7 +120,7 @@ class DynamicAgents:
                                                         self._env, inference_only=True))
         if new:
             self._start_few_shot(new, team)
-        self._push_weights()
+        self.push_weights()
         self._on_envs(lambda env: [env.add_agent(team, mid_episode=mid_episode, agent_id=a)
                                    for a in ids])
         self.roster = trial
@@ -218,8 +218,9 @@ class DynamicAgents:
         self.algo.learner_group.foreach_learner(
             lambda lrn, _t=trainable: lrn.set_trainable_agents(_t))
 
-    def _push_weights(self) -> None:
-        # No `weights_seq_no` in the state: the runner then always applies it.
+    def push_weights(self) -> None:
+        """The learner's weights of every module to every env runner, applied for sure:
+        no `weights_seq_no` in the state (`env/multi_agent_env_runner.py:771`)."""
         state = self.algo.learner_group.get_state(
             components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}",
             inference_only=True)[COMPONENT_LEARNER][COMPONENT_RL_MODULE]

@@ -329,6 +329,18 @@ class RoMA(Algorithm):
         Their modules are kept (see ``remove_module_after_episodes``)."""
         self.dynamic_agents.remove_agents(agent_ids, mid_episode=mid_episode)
 
+    def load_module_weights(self, weights: dict) -> None:
+        """Loads {module_id: state dict} (e.g. ``learner_group.get_state(...)`` of a model
+        trained elsewhere) into the learner(s) and pushes them to every env runner."""
+        unknown = sorted(set(weights) - set(self.config.policies))
+        if unknown:
+            raise ValueError(f"weights for module id(s) {unknown} that this algorithm does "
+                             f"not have; its modules: {sorted(self.config.policies)}")
+        from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
+
+        self.learner_group.set_state({COMPONENT_LEARNER: {COMPONENT_RL_MODULE: weights}})
+        self.dynamic_agents.push_weights()
+
     def drop_open_episodes(self) -> None:
         """Forgets unfinished episode chunks (after RLlib reset the runners' episodes)."""
         self._assembler = EpisodeAssembler()
