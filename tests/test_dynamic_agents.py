@@ -377,3 +377,31 @@ def test_remote_learner_freezes_and_adds_modules(ray_session):
         assert frozen == [SHARED_MODULE_ID, "green_0", "red_0"]
     finally:
         algo.stop()
+
+
+def test_tune_trial_applies_the_schedule(ray_session, tmp_path):
+    from ray import tune
+
+    cfg = config(env_config={**FH, "schedule": [{"at_episode": 4, "join": {"red": 1}}]})
+    results = tune.Tuner(
+        RoMA, param_space=cfg,
+        run_config=tune.RunConfig(stop={"training_iteration": 2},
+                                  storage_path=str(tmp_path), verbose=0),
+    ).fit()
+    assert not results.errors
+    dyn = results[0].metrics["dynamic_agents"]
+    assert dyn["members"] == ["green_0", "red_0", "red_1"] and dyn["phase"] == "few_shot"
+
+
+@pytest.mark.parametrize("ablation", [{"use_id_embedding": False}, {"ensemble_heads": False}])
+def test_joins_work_in_the_ablations(ray_session, ablation):
+    algo = config().training(**ablation).build_algo()
+    try:
+        train_until_learning(algo, iters=0)
+        algo.add_agents("green")
+        p0, _ = snapshot(learner(algo))
+        result = algo.train()
+        assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
+        assert changed(p0, snapshot(learner(algo))[0]) == ["green_1"]
+    finally:
+        algo.stop()
