@@ -405,3 +405,24 @@ def test_joins_work_in_the_ablations(ray_session, ablation):
         assert changed(p0, snapshot(learner(algo))[0]) == ["green_1"]
     finally:
         algo.stop()
+
+
+def test_a_runner_built_from_the_config_after_changes_agrees(ray_session):
+    """What a recreated (or restored) env runner sees: env_config and policies."""
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    algo = config().build_algo()
+    try:
+        algo.add_agents("green")
+        algo.remove_agents(["red_0"], mid_episode=False)
+        runner = MultiAgentEnvRunner(config=algo.config)
+        try:
+            env = runner.env.envs[0].unwrapped.par_env
+            assert env.members == ["green_0", "green_1"]
+            assert {"green_0", "green_1", "red_0"} <= set(runner.module.keys())
+            episodes = runner.sample(num_episodes=1)
+            assert sorted(episodes[0].agent_ids) == ["green_0", "green_1"]
+        finally:
+            runner.stop()
+    finally:
+        algo.stop()
