@@ -162,7 +162,7 @@ def test_new_module_with_learner_weights_on_every_remote_runner_before_first_ste
             result = algo.train()
             seen |= set(result["env_runners"].get("agent_episode_returns_mean", {}))
             assert result["env_runners"].get("agents_without_module", 0) == 0
-        assert "red_1" in seen
+        assert {"green_0", "red_0", "red_1"} <= seen       # old agents keep acting too
     finally:
         algo.stop()
 
@@ -222,21 +222,24 @@ def test_module_removed_after_absence_and_old_replay_rows_stay_usable(ray_sessio
 
 
 def test_schedule_in_env_config_is_applied_by_the_algorithm(ray_session):
-    schedule = [{"at_episode": 8, "join": {"green": 1}},
+    schedule = [{"at_episode": 0, "join": {"red": 1}},
+                {"at_episode": 8, "join": {"green": 1}},
                 {"at_episode": 16, "at_step": 5, "leave": ["red_0"]}]
     algo = config(env_config={**FH, "schedule": schedule}).build_algo()
     try:
         assert "schedule" not in algo.config.env_config          # taken over by RoMA
         assert algo.config.agent_schedule == schedule
-        for _ in range(2):                        # 4 episodes per iteration
-            algo.train()
-        assert algo.dynamic_agents.members == ["green_0", "green_1", "red_0"]
+        algo.train()                              # 4 episodes per iteration
+        assert algo.dynamic_agents.members == ["green_0", "red_0", "red_1"]
+        algo.train()
+        assert algo.dynamic_agents.members == ["green_0", "green_1", "red_0", "red_1"]
         assert algo.dynamic_agents.phase == "few_shot"
         assert "green_1" in learner(algo).module.keys()
         for _ in range(2):
             algo.train()
-        assert algo.dynamic_agents.members == ["green_0", "green_1"]
-        assert [e["source"] for e in algo.dynamic_agents.events[:2]] == ["schedule"] * 2
+        assert algo.dynamic_agents.members == ["green_0", "green_1", "red_1"]
+        assert [e["source"] for e in algo.dynamic_agents.events
+                if e["event"] in ("join", "leave")] == ["schedule"] * 3
     finally:
         algo.stop()
 
@@ -426,3 +429,21 @@ def test_a_runner_built_from_the_config_after_changes_agrees(ray_session):
             runner.stop()
     finally:
         algo.stop()
+
+
+def test_restore_does_not_apply_a_schedule_entry_twice(ray_session, tmp_path):
+    cfg = config(env_config={**FH, "schedule": [{"at_episode": 0, "join": {"red": 1}}]})
+    algo = cfg.build_algo()
+    try:
+        algo.train()
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    restored = RoMA.from_checkpoint(path)
+    try:
+        restored.train()
+        assert restored.dynamic_agents.members == ["green_0", "red_0", "red_1"]
+        joins = [e for e in restored.dynamic_agents.events if e["event"] == "join"]
+        assert [e["agents"] for e in joins] == [["red_1"]]
+    finally:
+        restored.stop()

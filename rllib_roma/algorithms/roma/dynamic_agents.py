@@ -185,8 +185,8 @@ class DynamicAgents:
     def count_episodes(self, n: int) -> None:
         self.episodes += n
 
-    def on_iteration_end(self) -> None:
-        """Schedule entries that came due, the end of a few-shot phase, long absences."""
+    def apply_due_schedule(self) -> None:
+        """Applies the schedule entries whose ``at_episode`` has been reached."""
         while self.next_entry < len(self.schedule) and \
                 self.schedule[self.next_entry].at_episode <= self.episodes:
             entry = self.schedule[self.next_entry]
@@ -196,6 +196,10 @@ class DynamicAgents:
                 self.remove_agents(list(entry.leave), mid_episode=mid, source="schedule")
             for team, n in entry.join.items():
                 self.add_agents(team, n, mid_episode=mid, source="schedule")
+
+    def on_iteration_end(self) -> None:
+        """Schedule entries that came due, the end of a few-shot phase, long absences."""
+        self.apply_due_schedule()
         if self.phase == "few_shot" and self.phase_ends_at is not None and \
                 self.episodes >= self.phase_ends_at:
             if self.algo.config.adaptation_mode == "few_shot_fine_tune":
@@ -224,8 +228,14 @@ class DynamicAgents:
         state = self.algo.learner_group.get_state(
             components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}",
             inference_only=True)[COMPONENT_LEARNER][COMPONENT_RL_MODULE]
-        self.algo.env_runner_group.foreach_env_runner(
-            lambda runner, _s=state: runner.set_state({COMPONENT_RL_MODULE: _s}))
+        for group in self._runner_groups():
+            group.foreach_env_runner(
+                lambda runner, _s=state: runner.set_state({COMPONENT_RL_MODULE: _s}))
+
+    def _runner_groups(self):
+        """The training env runners and, if configured, the evaluation ones."""
+        return [g for g in (self.algo.env_runner_group,
+                            getattr(self.algo, "eval_env_runner_group", None)) if g is not None]
 
     def _on_envs(self, fn) -> None:
         """Applies ``fn`` to every live env of every env runner (the local runner has no
@@ -234,7 +244,8 @@ class DynamicAgents:
             env = getattr(runner, "env", None)
             for sub in getattr(env, "envs", []) if env is not None else []:
                 _fn(sub.unwrapped)
-        self.algo.env_runner_group.foreach_env_runner(apply)
+        for group in self._runner_groups():
+            group.foreach_env_runner(apply)
 
     def _write_env_config(self) -> None:
         cfg = self.algo.config

@@ -311,7 +311,6 @@ class RoMA(Algorithm):
                                         seed=self.config.seed)
         self._assembler = EpisodeAssembler()
         self.dynamic_agents = DynamicAgents(self)
-        self.dynamic_agents.on_iteration_end()        # schedule entries at episode 0
 
     # ------------------------------------------------------------------ agents join / leave
     def add_agents(self, team: str, count: int = 1, *, mid_episode: bool = False) -> list[str]:
@@ -357,6 +356,9 @@ class RoMA(Algorithm):
 
     def training_step(self) -> None:
         cfg = self.config
+        # Entries at episode 0 (and any a restored state left due): here rather than in
+        # setup(), so that a checkpoint's state (set after setup) is not applied twice.
+        self.dynamic_agents.apply_due_schedule()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = synchronous_parallel_sample(
                 worker_set=self.env_runner_group, max_env_steps=cfg.env_steps_per_cycle,
