@@ -447,3 +447,19 @@ def test_restore_does_not_apply_a_schedule_entry_twice(ray_session, tmp_path):
         assert [e["agents"] for e in joins] == [["red_1"]]
     finally:
         restored.stop()
+
+
+def test_an_agent_added_behind_the_algorithms_back_gets_a_clear_error(ray_session):
+    """Not RLlib's bare AssertionError (multi_agent_episode.py:520)."""
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    cfg = config()
+    cfg.validate()
+    runner = MultiAgentEnvRunner(config=cfg)
+    try:
+        runner.env.envs[0].unwrapped.add_agent("green")
+        with pytest.raises(ValueError, match=r"agent\(s\) \['green_1'\] act on this env "
+                                             r"runner but have no module here"):
+            runner.sample(num_episodes=2)
+    finally:
+        runner.stop()

@@ -309,7 +309,15 @@ class RoMAMultiRLModule(MultiRLModule):
 
     # ------------------------------------------------------------------ acting
     def _act(self, batch, explore: bool, t: int | None):
-        mids = [m for m in batch if m in self and m != SHARED_MODULE_ID]
+        missing = [m for m in batch if m not in self]
+        if missing:
+            # Else RLlib fails later with a bare AssertionError (multi_agent_episode.py:520).
+            raise ValueError(
+                f"agent(s) {missing} act on this env runner but have no module here; agents "
+                "must join through the algorithm (algo.add_agents(...) or the env_config "
+                "schedule), which creates their modules everywhere first, not through a "
+                "direct env.add_agent(...) call on an env runner's env")
+        mids = [m for m in batch if m != SHARED_MODULE_ID]
         if not mids:
             return {}
         obs = [batch[m][Columns.OBS] for m in mids]
