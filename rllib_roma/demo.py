@@ -12,7 +12,7 @@
    at every roster change. Then a checkpoint round trip (same roster, same actions).
    About 6 minutes on 2 cores.
 
-    python -m rllib_roma.demo [--episodes 20] [--initial-episodes 1200] [--out demo_output]
+    python -m rllib_roma.demo [--episodes 20] [--initial-episodes 1400] [--out demo_output]
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--out", default="demo_output")
-    parser.add_argument("--initial-episodes", type=int, default=1200,
+    parser.add_argument("--initial-episodes", type=int, default=1400,
                         help="episodes at 2g2r before the first join (0: skip training)")
     parser.add_argument("--stage-episodes", type=int, default=100)
     parser.add_argument("--few-shot-episodes", type=int, default=60)

@@ -2,7 +2,7 @@
 then one red agent (red_1) leaves — without rebuilding anything.
 
     python tuned_examples/finding_home_join.py                       # 1500 + 3 x 1000 episodes
-    python tuned_examples/finding_home_join.py --initial-episodes 1200 --stage-episodes 100 \\
+    python tuned_examples/finding_home_join.py --initial-episodes 1400 --stage-episodes 100 \\
         --few-shot-episodes 60                                       # the README's short run
 
 Each join creates the new agents' module ids on the learner and the env runner, pushes the
