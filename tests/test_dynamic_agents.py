@@ -463,3 +463,22 @@ def test_an_agent_added_behind_the_algorithms_back_gets_a_clear_error(ray_sessio
             runner.sample(num_episodes=2)
     finally:
         runner.stop()
+
+
+def test_join_example_runs_every_stage_and_prints_phase_and_roster(ray_session, capsys):
+    from rllib_roma.join_example import JoinStages, run_join
+
+    algo = run_join(JoinStages(initial_episodes=8, stage_episodes=8, few_shot_episodes=4),
+                    num_envs=2)
+    try:
+        out = capsys.readouterr().out
+        lines = [ln for ln in out.splitlines() if ln.startswith("iter")]
+        assert len(lines) == algo.training_iteration           # one line per iteration
+        for needle in ("| train ", "| few-shot (", "| fine-tune ", "2 green + 2 red",
+                       "3 green + 3 red", "4 green + 4 red", "4 green + 3 red"):
+            assert any(needle in ln for ln in lines), needle
+        assert "normalized" in out and "return/agent" in lines[0]
+        assert algo.dynamic_agents.members == ["green_0", "green_1", "green_2", "green_3",
+                                               "red_0", "red_2", "red_3"]
+    finally:
+        algo.stop()
