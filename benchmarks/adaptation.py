@@ -202,24 +202,31 @@ def final_score(curve, k=3):
 
 
 def summarize(runs, cap, eval_every):
-    """runs[size][method][seed] = run. Returns the adaptation table."""
+    """runs[size][method][seed] = run. Returns the adaptation table.
+
+    Converged score, per size and seed: the best main method's final score (mean of its
+    last 3 evaluations) — per seed, because each seed adapts its own 2g2r model, whose
+    level differs (0.96 … 1.11 at 2g2r). Target: 90 % of it.
+    """
     table = {}
     for size, by_method in runs.items():
-        finals = {m: float(np.median([final_score(r["curve"]) for r in seeds.values()]))
-                  for m, seeds in by_method.items() if seeds}
-        main = {m: v for m, v in finals.items() if m in MAIN_METHODS} or finals
-        converged = max(main.values())
-        target = 0.9 * converged
+        main = [m for m in MAIN_METHODS if by_method.get(m)] or list(by_method)
+        seeds = sorted({s for m in main for s in by_method[m]})
+        converged = {s: max(final_score(by_method[m][s]["curve"]) for m in main
+                            if s in by_method[m]) for s in seeds}
+        target = {s: 0.9 * c for s, c in converged.items()}
         rows = {}
-        for m, seeds in by_method.items():
-            eps = {s: episodes_to(r["curve"], target) for s, r in seeds.items()}
+        for m, runs_m in by_method.items():
+            eps = {s: episodes_to(r["curve"], target[s]) for s, r in runs_m.items()}
             reached = [e for e in eps.values() if e is not None]
-            rows[m] = {"final_score_median": finals[m], "episodes_to_target": eps,
+            rows[m] = {"final_score_median": float(np.median(
+                           [final_score(r["curve"]) for r in runs_m.values()])),
+                       "episodes_to_target": eps,
                        "seeds_reaching_target": len(reached),
-                       "episodes_to_target_median": (float(np.median(list(eps.values())))
+                       "episodes_to_target_median": (float(np.median(reached))
                                                      if len(reached) == len(eps) else None)}
         ratios = {}
-        for m in ("few_shot", "few_shot_fine_tune"):
+        for m in ("few_shot", "few_shot_fine_tune", "few_shot_random_init"):
             if m not in by_method or "scratch" not in by_method:
                 continue
             per_seed = {}
@@ -229,7 +236,7 @@ def summarize(runs, cap, eval_every):
                 if e_fast is None:
                     per_seed[s] = None
                     continue
-                # Reached at the join: the resolution bounds the ratio from below.
+                # Reached at the join: the evaluation interval bounds the ratio from below.
                 denom = max(e_fast, eval_every)
                 per_seed[s] = {"ratio": (e_slow if e_slow is not None else cap) / denom,
                                "lower_bound": e_slow is None or e_fast == 0}
@@ -241,6 +248,15 @@ def summarize(runs, cap, eval_every):
         table[size] = {"converged_score": converged, "target_score": target,
                        "methods": rows, "ratios": ratios}
     return table
+
+
+def leave_summary(leave_runs):
+    """Per seed: mean per-agent greedy return before and after the leave."""
+    def mean(r, after):
+        return float(np.mean([p["per_agent_return"] for p in r["curve"]
+                              if (p["episodes"] >= 0) == after]))
+    return {s: {"per_agent_before": mean(r, False), "per_agent_after": mean(r, True)}
+            for s, r in leave_runs.items()}
 
 
 # ---------------------------------------------------------------------------- plots
@@ -279,9 +295,12 @@ def plot(out):
             if by.get(m):
                 _band(ax, by[m], "normalized_score", label)
         if size in out.get("table", {}):
-            ax.axhline(out["table"][size]["target_score"], ls="--", c="gray",
-                       label="90% of converged")
+            target = float(np.median(list(out["table"][size]["target_score"].values())))
+            ax.axhline(target, ls="--", c="gray", label="90% of converged (median seed)")
         ax.axhline(1.0, ls=":", c="green", label="scripted")
+        if size != "init":
+            ax.axvline(out["args"]["few_shot_episodes"], ls=":", c="orange",
+                       label="Fine-Tune starts")
         ax.set_xlabel("episodes since the join")
         ax.set_ylabel("normalized greedy score")
         ax.set_title(title)
@@ -318,6 +337,8 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "adaptation.json"))
+    p.add_argument("--summarize-only", action="store_true",
+                   help="recompute the table and plots from an existing --out JSON")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--worker-size", help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -325,6 +346,9 @@ def main(argv=None):
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     if args.worker:
         return worker(args)
+    if args.summarize_only:
+        out = json.loads(Path(args.out).read_text())
+        return finish(out, out["args"]["cap"], out["args"]["eval_every"], args.out)
     missing = [s for s in args.seeds if not weights_path(s).exists()]
     if missing:
         seeds = " ".join(map(str, missing))
@@ -368,17 +392,15 @@ def main(argv=None):
     save()
     with ThreadPoolExecutor(args.parallel) as pool:
         list(pool.map(run, jobs))
-    adapt = {k: v for k, v in out["runs"].items() if k != "leave"}
-    out["table"] = summarize(adapt, args.cap, args.eval_every)
-    leave = out["runs"]["leave"]
-    out["leave_summary"] = {
-        s: {"per_agent_before": float(np.mean([p["per_agent_return"] for p in r["curve"]
-                                               if p["episodes"] < 0])),
-            "per_agent_after": float(np.mean([p["per_agent_return"] for p in r["curve"]
-                                              if p["episodes"] >= 0]))}
-        for s, r in leave.items()}
     out["status"] = "complete"
-    save()
+    finish(out, args.cap, args.eval_every, args.out)
+
+
+def finish(out, cap, eval_every, path):
+    adapt = {k: v for k, v in out["runs"].items() if k != "leave"}
+    out["table"] = summarize(adapt, cap, eval_every)
+    out["leave_summary"] = leave_summary(out["runs"].get("leave", {}))
+    Path(path).write_text(json.dumps(out, indent=1))
     plot(out)
     print(json.dumps({"table": out["table"], "leave": out["leave_summary"]}, indent=1))
 
