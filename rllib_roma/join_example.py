@@ -77,8 +77,10 @@ def run_join(stages: JoinStages, num_envs: int = 4, seed: int = 0):
             if dyn.members != before:
                 print(f"== {dyn.episodes} episodes, before the change: "
                       f"{greedy_score(algo, before)}", flush=True)
-                print(f"== roster change -> {dyn.members}; new agents as initialised "
-                      f"({algo.config.new_agent_init}), before any few-shot update: "
+                what = (f"new agents as initialised ({algo.config.new_agent_init}), before "
+                        "any few-shot update" if len(dyn.members) > len(before)
+                        else "right after the leave")
+                print(f"== roster change -> {dyn.members}; {what}: "
                       f"{greedy_score(algo, dyn.members)}", flush=True)
             elif phase == "few_shot" and dyn.phase != "few_shot":
                 print(f"== few-shot phase over after {dyn.episodes} episodes: "
