@@ -273,7 +273,7 @@ def _band(ax, seeds, key, label):
     ax.fill_between(x, y.min(0), y.max(0), alpha=0.2)
 
 
-def plot(out):
+def plot(out, stem="adaptation"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -291,6 +291,9 @@ def plot(out):
             by = runs.get(size, {})
             pairs = [(m, LABELS[m]) for m in methods]
             title = f"2g2r → {size}: after the join (median, min–max over seeds)"
+        if not any(by.get(m) for m, _ in pairs):
+            plt.close(fig)
+            continue
         for m, label in pairs:
             if by.get(m):
                 _band(ax, by[m], "normalized_score", label)
@@ -306,7 +309,7 @@ def plot(out):
         ax.set_title(title)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(RESULTS / f"adaptation_{size}.png", dpi=110)
+        fig.savefig(RESULTS / f"{stem}_{size}.png", dpi=110)
         plt.close(fig)
     if runs.get("leave"):
         fig, ax = plt.subplots(figsize=(7, 4))
@@ -317,7 +320,7 @@ def plot(out):
         ax.set_title("2g2r → 2g1r: one red agent leaves (median, min–max over seeds)")
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(RESULTS / "adaptation_leave.png", dpi=110)
+        fig.savefig(RESULTS / f"{stem}_leave.png", dpi=110)
         plt.close(fig)
 
 
@@ -331,6 +334,7 @@ def main(argv=None):
     p.add_argument("--few-shot-episodes", type=int, default=300)
     p.add_argument("--eval-every", type=int, default=50)
     p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--no-leave", action="store_true", help="skip the leave runs")
     p.add_argument("--leave-before", type=int, default=100)
     p.add_argument("--leave-after", type=int, default=300)
     p.add_argument("--leave-eval-every", type=int, default=25)
@@ -359,7 +363,7 @@ def main(argv=None):
                                        if not k.startswith("worker")},
            "pretrained_2g2r": pretrain["seeds"], "runs": {}, "status": "running"}
 
-    jobs = [("leave", None, s) for s in args.seeds]
+    jobs = [] if args.no_leave else [("leave", None, s) for s in args.seeds]
     for size in args.sizes:
         for m in args.methods:
             if m == "few_shot_random_init" and size != "3g3r":
@@ -401,7 +405,7 @@ def finish(out, cap, eval_every, path):
     out["table"] = summarize(adapt, cap, eval_every)
     out["leave_summary"] = leave_summary(out["runs"].get("leave", {}))
     Path(path).write_text(json.dumps(out, indent=1))
-    plot(out)
+    plot(out, Path(path).stem)
     print(json.dumps({"table": out["table"], "leave": out["leave_summary"]}, indent=1))
 
 
