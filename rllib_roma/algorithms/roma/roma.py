@@ -92,7 +92,9 @@ class RoMAConfig(AlgorithmConfig):
 
     Each agent id of the env gets its own module (id == agent id); a ``__shared__`` module
     owns every shared layer. Unless ``.multi_agent(...)`` is set explicitly, the policies
-    are the agents present at the env's first reset.
+    are the agents present at the env's first reset. Agents joining and leaving later:
+    ``.dynamic_agents(...)``, `RoMA.add_agents`, `RoMA.remove_agents`, or a ``schedule``
+    in ``env_config`` (applied by the algorithm, see `dynamic_agents.py`).
     """
 
     def __init__(self, algo_class=None):
