@@ -115,13 +115,19 @@ MAIN_METHODS = ("few_shot", "few_shot_fine_tune", "scratch")
 
 
 # ---------------------------------------------------------------------------- one run
-def greedy_normalized(algo, size, episodes):
-    from rllib_roma.anchors import normalized_score
+def greedy_return(algo, episodes):
+    """Greedy team return of the algorithm's module at its current roster."""
     from rllib_roma.evaluation import evaluate
 
     env_config = {**algo.config.env_config, "members": algo.dynamic_agents.members}
-    r = evaluate(algo.learner_group._learner.module, "finding_home", env_config,
-                 episodes=episodes)["team_return"]["green"]
+    return evaluate(algo.learner_group._learner.module, "finding_home", env_config,
+                    episodes=episodes)["team_return"]["green"]
+
+
+def greedy_normalized(algo, size, episodes):
+    from rllib_roma.anchors import normalized_score
+
+    r = greedy_return(algo, episodes)
     return r, normalized_score("finding_home", size, r)
 
 
@@ -157,11 +163,7 @@ def leave_run(seed, args):
             left = True
         if done >= next_eval:
             members = algo.dynamic_agents.members
-            from rllib_roma.evaluation import evaluate
-
-            env_config = {**algo.config.env_config, "members": members}
-            r = evaluate(algo.learner_group._learner.module, "finding_home", env_config,
-                         episodes=args.eval_episodes)["team_return"]["green"]
+            r = greedy_return(algo, args.eval_episodes)
             curve.append({"episodes": done - args.leave_before, "team_return": r,
                           "per_agent_return": r / len(members), "agents": len(members)})
             print(f"[leave seed {seed}] episodes {done - args.leave_before:5d} agents "

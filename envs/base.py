@@ -154,8 +154,7 @@ class TeamParticleEnv(ParallelEnv):
         return self.roster.sorted_members()
 
     def team_counts(self) -> dict[str, int]:
-        return {t: sum(1 for m in self.roster.members if self.roster.team_of[m] == t)
-                for t in self.TEAMS}
+        return self.roster.team_counts()
 
     # ================================================================ roster changes
     def add_agent(self, team: str, mid_episode: bool = False,
@@ -195,17 +194,7 @@ class TeamParticleEnv(ParallelEnv):
         return aid
 
     def _leave(self, agent_id: str, why: str, now: bool = True) -> None:
-        self.roster.check_agent_id(agent_id)
-        if agent_id not in self.roster.members:
-            raise ValueError(
-                f"cannot remove {agent_id!r}: it is not in the roster; current members: "
-                f"{self.members}"
-            )
-        if len(self.roster.members) == 1:
-            raise ValueError(
-                f"cannot remove {agent_id!r}: it is the last agent in the roster and an "
-                f"episode needs at least one; add another agent first"
-            )
+        self.roster.check_removable(agent_id)
         self.roster.members.discard(agent_id)
         if now and agent_id in self._in_physics:
             self._depart(agent_id, why)

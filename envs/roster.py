@@ -99,7 +99,24 @@ class Roster:
         if agent_id in self.members:
             raise ValueError(f"cannot add {agent_id!r}: it is already in the roster")
 
+    def check_removable(self, agent_id) -> None:
+        """``agent_id`` is a member and not the last one (an episode needs one agent)."""
+        self.check_agent_id(agent_id)
+        if agent_id not in self.members:
+            raise ValueError(
+                f"cannot remove {agent_id!r}: it is not in the roster; current members: "
+                f"{self.sorted_members()}"
+            )
+        if len(self.members) == 1:
+            raise ValueError(
+                f"cannot remove {agent_id!r}: it is the last agent in the roster and an "
+                f"episode needs at least one; add another agent first"
+            )
+
     # ----------------------------------------------------------------- queries
+    def team_counts(self) -> dict[str, int]:
+        return {t: sum(1 for m in self.members if self.team_of[m] == t) for t in self.teams}
+
     def sorted_members(self) -> list[str]:
         return sorted(self.members, key=self.slot_index.__getitem__)
 

@@ -60,3 +60,14 @@ def all_q(module, b, twin=0, slot=None, tokens=None, mask=None, actions=None, va
     u, tab = module.critic_inputs(tokens, mask, b["token_slot"], slot, valid, onehot)
     x = module.critic_action_inputs(twin, u, onehot, slot, tab)
     return module.critic_values(twin, x, valid, slot, tab)
+
+
+def tune_two_iterations(trainable, config, storage_path):
+    """A Tune run of 2 training iterations; returns its ResultGrid."""
+    from ray import tune
+
+    return tune.Tuner(
+        trainable, param_space=config,
+        run_config=tune.RunConfig(stop={"training_iteration": 2},
+                                  storage_path=str(storage_path), verbose=0),
+    ).fit()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 from ray.rllib.callbacks.callbacks import RLlibCallback
-from roma_helpers import TINY
+from roma_helpers import TINY, tune_two_iterations
 
 from rllib_roma import RoMA, RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
@@ -383,14 +383,8 @@ def test_remote_learner_freezes_and_adds_modules(ray_session):
 
 
 def test_tune_trial_applies_the_schedule(ray_session, tmp_path):
-    from ray import tune
-
     cfg = config(env_config={**FH, "schedule": [{"at_episode": 4, "join": {"red": 1}}]})
-    results = tune.Tuner(
-        RoMA, param_space=cfg,
-        run_config=tune.RunConfig(stop={"training_iteration": 2},
-                                  storage_path=str(tmp_path), verbose=0),
-    ).fit()
+    results = tune_two_iterations(RoMA, cfg, tmp_path)
     assert not results.errors
     dyn = results[0].metrics["dynamic_agents"]
     assert dyn["members"] == ["green_0", "red_0", "red_1"] and dyn["phase"] == "few_shot"

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from roma_helpers import TINY
+from roma_helpers import TINY, tune_two_iterations
 
 from rllib_roma import SHARED_MODULE_ID, RoMA, RoMAConfig
 from rllib_roma.evaluation import greedy_actions
@@ -64,14 +64,8 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
 
 @pytest.mark.parametrize("trainable", [RoMA, "RoMA"], ids=["class", "registered_name"])
 def test_tune_runs_roma(ray_session, tmp_path, trainable):
-    from ray import tune
-
     config = _config(num_steps_sampled_before_learning_starts=50)
-    results = tune.Tuner(
-        trainable, param_space=config,
-        run_config=tune.RunConfig(stop={"training_iteration": 2},
-                                  storage_path=str(tmp_path), verbose=0),
-    ).fit()
+    results = tune_two_iterations(trainable, config, tmp_path)
     assert not results.errors
     assert results[0].metrics["training_iteration"] == 2
 

@@ -80,8 +80,7 @@ class DynamicAgents:
         return self.roster.sorted_members()
 
     def team_counts(self) -> dict[str, int]:
-        return {t: sum(1 for m in self.roster.members if self.roster.team_of[m] == t)
-                for t in self._env.TEAMS}
+        return self.roster.team_counts()
 
     def roster_label(self) -> str:
         """E.g. "3 green + 2 red"."""
@@ -151,13 +150,7 @@ class DynamicAgents:
         agent_ids = list(agent_ids)
         trial = copy.deepcopy(self.roster)
         for aid in agent_ids:                  # all checks before anything changes
-            trial.check_agent_id(aid)
-            if aid not in trial.members:
-                raise ValueError(f"cannot remove {aid!r}: it is not in the roster; current "
-                                 f"members: {trial.sorted_members()}")
-            if len(trial.members) == 1:
-                raise ValueError(f"cannot remove {aid!r}: it is the last agent in the roster "
-                                 "and an episode needs at least one; add another agent first")
+            trial.check_removable(aid)
             trial.members.discard(aid)
         self._on_envs(lambda env: [env.remove_agent(a, mid_episode=mid_episode)
                                    for a in agent_ids])

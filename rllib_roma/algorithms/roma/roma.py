@@ -140,13 +140,9 @@ class RoMAConfig(AlgorithmConfig):
                 setattr(self, k, v)
         return self
 
-    def callbacks(self, callbacks_class=NotProvided, **kwargs) -> RoMAConfig:
-        """As RLlib's, but `DynamicAgentsCallback` always stays first in the list."""
-        super().callbacks(callbacks_class, **kwargs)
-        self._keep_dynamic_agents_callback()
-        return self
-
     def _keep_dynamic_agents_callback(self) -> None:
+        """`DynamicAgentsCallback` first in `callbacks_class`, whatever the user set there
+        (`.callbacks(MyCallback)` replaces RLlib's list; validate() puts ours back)."""
         classes = [c for c in (self.callbacks_class if isinstance(self.callbacks_class, list)
                                else [self.callbacks_class])
                    if c is not DynamicAgentsCallback and c is not RLlibCallback]

@@ -59,19 +59,18 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                                     optimizer=torch.optim.Adam(params, lr=lr), params=params,
                                     lr_or_lr_schedule=lr)
 
+    def _optimizer_params(self, module_id, network: str | None = None):
+        """(ref, param) held by ``module_id``'s optimizers (only ``network``'s if given)."""
+        for name in self._module_optimizers[module_id]:
+            # RLlib prefixes optimizer names with the module id.
+            if network is None or name == f"{module_id}_{network}":
+                for ref in self._optimizer_parameters[self._named_optimizers[name]]:
+                    yield ref, self._params[ref]
+
     def trainable_parameters(self, network: str):
         """(ref, param) of every parameter of ``network`` that may move now."""
-        out = []
-        for module_id, names in self._module_optimizers.items():
-            full = f"{module_id}_{network}"     # RLlib prefixes the name with the module id
-            if full not in names:
-                continue
-            optim = self._named_optimizers[full]
-            for ref in self._optimizer_parameters[optim]:
-                p = self._params[ref]
-                if p.requires_grad:
-                    out.append((ref, p))
-        return out
+        return [(ref, p) for module_id in self._module_optimizers
+                for ref, p in self._optimizer_params(module_id, network) if p.requires_grad]
 
     # ------------------------------------------------------------------ few-shot
     def set_trainable_agents(self, agent_ids=None) -> None:
@@ -81,17 +80,15 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         are never trainable), which `trainable_parameters` then filters on.
         """
         allowed = None if agent_ids is None else set(agent_ids)
-        for module_id, names in self._module_optimizers.items():
+        for module_id in self._module_optimizers:
             train = allowed is None or module_id in allowed
-            for name in names:
-                for ref in self._optimizer_parameters[self._named_optimizers[name]]:
-                    self._params[ref].requires_grad_(train)
+            for _, p in self._optimizer_params(module_id):
+                p.requires_grad_(train)
 
     def frozen_module_ids(self) -> list[str]:
         """Modules none of whose parameters may train now."""
-        return [mid for mid, names in self._module_optimizers.items()
-                if not any(self._params[ref].requires_grad for name in names
-                           for ref in self._optimizer_parameters[self._named_optimizers[name]])]
+        return [mid for mid in self._module_optimizers
+                if not any(p.requires_grad for _, p in self._optimizer_params(mid))]
 
     @torch.no_grad()
     def init_agent_modules(self, agent_ids, reference_ids, method: str) -> None:
@@ -122,7 +119,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         token_slot = b["token_slot"].long()
         actions = b["actions"].long().clamp_min(0)
 
-        y = self.td_targets(b)
+        y = self.td_targets(b, slot)
 
         # ---- critics
         onehot = F.one_hot(actions, n_actions).float()
@@ -150,11 +147,13 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         return {SHARED_MODULE_ID: total}
 
     @torch.no_grad()
-    def td_targets(self, b):
+    def td_targets(self, b, slot=None):
         """y_i = r_i + γ · min_twin Q'_i(O', a') for agents still present after the step
-        (a'_j: hard Gumbel-softmax sample of j's target policy), y_i = r_i otherwise."""
+        (a'_j: hard Gumbel-softmax sample of j's target policy), y_i = r_i otherwise.
+        ``slot``: the batch's agent slots after `_present_slots` (computed if not given)."""
         m, cfg = self.module, self.config
-        slot = self._present_slots(b["agent_slot"].long())
+        if slot is None:
+            slot = self._present_slots(b["agent_slot"].long())
         valid = slot >= 0
         ntok, nmsk = b["next_tokens"].float(), b["next_mask"].bool()
         token_slot = b["token_slot"].long()
