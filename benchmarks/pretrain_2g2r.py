@@ -73,9 +73,14 @@ def main(argv=None):
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     path = RESULTS / "pretrain_2g2r.json"
-    out = {**base_metadata(), "episodes": args.episodes, "seeds": {}}
     for seed in args.seeds:
-        out["seeds"][str(seed)] = pretrain(seed, args.episodes)
+        result = pretrain(seed, args.episodes)
+        # Read-merge-write per seed: several processes may pretrain different seeds.
+        out = json.loads(path.read_text()) if path.exists() else {}
+        if out.get("episodes") != args.episodes:
+            out = {"seeds": {}}
+        out.update({**base_metadata(), "episodes": args.episodes})
+        out["seeds"][str(seed)] = result
         path.write_text(json.dumps(out, indent=1))
     ray.shutdown()
 

@@ -4,6 +4,14 @@ Why: RLlib's ``episode_return_mean`` sums every agent's reward (a shared team re
 counted once per agent), mixes in exploration, and is empty in iterations where no episode
 finished. Benchmarks need the team return of the greedy policy on fixed seeds, so that the
 normalized score against the scripted/random anchors means the same thing everywhere.
+
+Two measures:
+
+* `evaluate`: the team return of the whole team (normalized with `rllib_roma.anchors`);
+* `newcomer_score`: how well *some* agents (the newcomers after a join) play, with
+  everyone else on the trained greedy policy. The team score hardly sees two newcomers in
+  a team of six (newcomers that stand still still give a team score of 0.86 at 3g3r), so
+  joins are judged on this one.
 """
 
 from __future__ import annotations
@@ -15,6 +23,10 @@ from ray.rllib.core.columns import Columns
 from rllib_roma.envs import make_env
 from rllib_roma.envs.policies import add_team_rewards, scripted_actions
 
+#: What an agent can be switched to in `play_episodes`: its module (greedy), uniform
+#: random actions, or the env's scripted (privileged) policy.
+CONTROLLERS = ("module", "random", "scripted")
+
 
 def greedy_actions(module, obs: dict) -> dict:
     """Argmax actions of every agent in ``obs`` through the RoMA MultiRLModule."""
@@ -25,6 +37,46 @@ def greedy_actions(module, obs: dict) -> dict:
     return {aid: int(o[Columns.ACTIONS][0]) for aid, o in out.items()}
 
 
+def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: int,
+                  controller=None) -> dict:
+    """Team returns over ``episodes`` fixed seeds (``seed``, ``seed + 1``, ...).
+
+    ``controller(env, agent_id)`` → one of `CONTROLLERS` (default: "module" for all).
+    Random actions are drawn from a generator seeded per episode, so two calls with the
+    same seeds see the same random actions. Returns {"team_return": {team: [per
+    episode]}, "touches": [per episode]}.
+    """
+    env = make_env(env_name, **env_config)
+    controller = controller or (lambda env, aid: "module")
+    totals = {t: [] for t in env.TEAMS}
+    touches = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        rng = np.random.default_rng(seed + ep)
+        ret = dict.fromkeys(env.TEAMS, 0.0)
+        n_touch = 0
+        while env.agents:
+            acting = [a for a in obs if a in env._in_physics]
+            kind = {a: controller(env, a) for a in acting}
+            bad = {a: k for a, k in kind.items() if k not in CONTROLLERS}
+            if bad:
+                raise ValueError(f"controller gave {bad}; allowed: {list(CONTROLLERS)}")
+            learned = {a: obs[a] for a in acting if kind[a] == "module"}
+            actions = greedy_actions(module, learned) if learned else {}
+            if "scripted" in kind.values():
+                actions.update({a: x for a, x in scripted_actions(env).items()
+                                if kind.get(a) == "scripted"})
+            for a in acting:
+                if kind[a] == "random":
+                    actions[a] = int(rng.integers(env.action_space(a).n))
+            obs, rewards, _, _, infos = env.step(actions)
+            n_touch += add_team_rewards(env, rewards, infos, ret)
+        for t in env.TEAMS:
+            totals[t].append(ret[t])
+        touches.append(n_touch)
+    return {"team_return": totals, "touches": touches}
+
+
 def evaluate(module, env_name: str, env_config: dict, episodes: int = 20, seed: int = 10_000,
              scripted_teams: tuple[str, ...] = ()) -> dict:
     """Mean team returns of the greedy policy over ``episodes`` fixed seeds.
@@ -32,24 +84,42 @@ def evaluate(module, env_name: str, env_config: dict, episodes: int = 20, seed: 
     Teams listed in ``scripted_teams`` play the scripted policy instead (e.g. trained
     predators against scripted prey). Returns {"team_return": {team: mean}, "touches": mean}.
     """
+    out = play_episodes(module, env_name, env_config, episodes, seed,
+                        lambda env, a: "scripted" if env.team_of(a) in scripted_teams
+                        else "module")
+    return {"team_return": {t: float(np.mean(v)) for t, v in out["team_return"].items()},
+            "touches": float(np.mean(out["touches"]))}
+
+
+def newcomer_score(module, env_name: str, env_config: dict, newcomers, episodes: int = 40,
+                   seed: int = 10_000) -> dict:
+    """``(R − R_rand) / (R_scripted − R_rand)`` of the agents ``newcomers``.
+
+    Three runs on the same ``episodes`` fixed seeds: every other agent plays its trained
+    greedy policy in all three, only ``newcomers`` switch between their module (R), uniform
+    random actions (R_rand) and the scripted policy (R_scripted). R is the mean return of
+    the newcomers' teams (in Finding Home the reward is shared, so it is the team return).
+    0 = the newcomers help the team as much as random agents, 1 = as much as scripted ones.
+
+    The same measure on old agents (``newcomers`` = some agents that did not join) gives
+    the level a join should reach. Returns {"score", "returns": {controller: R},
+    "newcomers", "episodes", "seed"}.
+    """
+    newcomers = list(newcomers)
     env = make_env(env_name, **env_config)
-    totals = {t: [] for t in env.TEAMS}
-    touches = []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        ret = dict.fromkeys(env.TEAMS, 0.0)
-        n_touch = 0
-        while env.agents:
-            learned = {a: o for a, o in obs.items() if env.team_of(a) not in scripted_teams
-                       and a in env._in_physics}
-            actions = greedy_actions(module, learned) if learned else {}
-            if scripted_teams:
-                actions.update({a: x for a, x in scripted_actions(env).items()
-                                if env.team_of(a) in scripted_teams})
-            obs, rewards, _, _, infos = env.step(actions)
-            n_touch += add_team_rewards(env, rewards, infos, ret)
-        for t in env.TEAMS:
-            totals[t].append(ret[t])
-        touches.append(n_touch)
-    return {"team_return": {t: float(np.mean(v)) for t, v in totals.items()},
-            "touches": float(np.mean(touches))}
+    present = set(env.members)
+    unknown = sorted(set(newcomers) - present)
+    if not newcomers or unknown:
+        raise ValueError(f"newcomers {newcomers!r} must be a non-empty list of agents present "
+                         f"in the env; {unknown or 'none'} not present; present: "
+                         f"{sorted(present)}")
+    teams = sorted({env.team_of(a) for a in newcomers})
+    returns = {}
+    for kind in CONTROLLERS:
+        out = play_episodes(module, env_name, env_config, episodes, seed,
+                            lambda env, a, _k=kind: _k if a in newcomers else "module")
+        returns[kind] = float(np.mean([np.mean(out["team_return"][t]) for t in teams]))
+    spread = returns["scripted"] - returns["random"]
+    score = (returns["module"] - returns["random"]) / spread if spread != 0 else float("nan")
+    return {"score": float(score), "returns": returns, "newcomers": newcomers,
+            "episodes": episodes, "seed": seed}

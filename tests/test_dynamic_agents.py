@@ -114,8 +114,9 @@ def test_few_shot_mode_keeps_old_weights_frozen_and_overlapping_joins_extend_the
         algo.stop()
 
 
-def test_new_agent_init_mean_copies_the_teams_mean(ray_session):
-    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3}).build_algo()
+def test_new_agent_init_team_mean_copies_the_teams_mean(ray_session):
+    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3},
+                  new_agent_init="team_mean").build_algo()
     try:
         m = learner(algo).module
         algo.add_agents("green")

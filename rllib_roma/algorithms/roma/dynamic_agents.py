@@ -50,8 +50,16 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
 from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
 
 ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
-NEW_AGENT_INITS = ("mean", "random")
+#: How a new agent's embeddings and selectors start. "search" (default), "all_mean" and
+#: "random" never read the new agent's team; "team_mean" does (it copies the teammates).
+NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 PHASES = ("train", "few_shot", "fine_tune")
+#: Replay rows with a joining agent needed before its few-shot updates (and the "search"
+#: init) use them: ten 25-step episodes, or fewer if learning starts earlier
+#: (`DynamicAgents.min_newcomer_rows`).
+MIN_NEWCOMER_ROWS = 250
+#: Rows the "search" init scores the candidates on.
+SEARCH_BATCH_ROWS = 1024
 
 
 class DynamicAgents:
@@ -73,6 +81,9 @@ class DynamicAgents:
         self.learning: list[str] = []     # agents that train while the rest is frozen
         self.absent_since: dict[str, int] = {}
         self.events: list[dict[str, Any]] = []
+        # "search" init: agents whose start is still to be chosen, and from which episode.
+        self.pending_search: list[str] = []
+        self.search_at: int | None = None
 
     # ------------------------------------------------------------------ queries
     @property
@@ -131,15 +142,63 @@ class DynamicAgents:
 
     def _start_few_shot(self, new: list[str], team: str) -> None:
         cfg = self.algo.config
-        teammates = [m for m in self.members if self.roster.team_of[m] == team]
-        reference = teammates or self.members
         self.algo.learner_group.foreach_learner(
-            lambda lrn, _n=new, _r=reference, _m=cfg.new_agent_init:
-            lrn.init_agent_modules(_n, _r, _m))
+            lambda lrn, _n=new, _r=self.init_reference(team):
+            lrn.init_agent_modules(_n, _r))
+        if cfg.new_agent_init == "search":
+            self.pending_search = sorted(set(self.pending_search) | set(new))
+            self.search_at = self.episodes + cfg.init_search_episodes
         self.learning = sorted(set(self.learning) | set(new))
         self.phase = "few_shot"
         self.phase_ends_at = self.episodes + cfg.few_shot_episodes
         self._apply_freeze()
+
+    def init_reference(self, team: str) -> list[str]:
+        """Agents whose mean a new agent of ``team`` starts from. Only "team_mean" looks
+        at ``team``; "search" and "all_mean" take every current agent, "random" none."""
+        init = self.algo.config.new_agent_init
+        if init == "random":
+            return []
+        if init == "team_mean":
+            teammates = [m for m in self.members if self.roster.team_of[m] == team]
+            return teammates or self.members
+        return self.members
+
+    def _run_due_search(self) -> None:
+        """The "search" init: once the new agents have acted for ``init_search_episodes``
+        episodes (and left at least `MIN_NEWCOMER_ROWS` rows), each takes the own
+        parameters of the existing agent whose copy best explains those rows by the
+        critics' TD loss (`RoMATorchLearner.search_agent_init`)."""
+        if not self.pending_search or self.search_at is None or self.episodes < self.search_at:
+            return
+        replay, slot_index = self.algo.replay, self.algo.roma_model_config["slot_index"]
+        rows = replay.rows_with_slots([slot_index[a] for a in self.pending_search])
+        if len(rows) < self.min_newcomer_rows():
+            return
+        batch = replay.sample(min(SEARCH_BATCH_ROWS, replay.capacity), rows)
+        candidates = [m for m in self.module_ids() if m not in self.learning]
+        reports = self.algo.learner_group.foreach_learner(
+            lambda lrn, _a=list(self.pending_search), _c=candidates, _b=batch:
+            lrn.search_agent_init(_a, _c, _b))
+        first = next(iter(reports))               # every learner computes the same
+        if not first.ok:
+            raise first.get()
+        report = first.get()
+        self._log("init_search", self.pending_search, "search", result=report)
+        self.pending_search, self.search_at = [], None
+        self.push_weights()
+
+    def min_newcomer_rows(self) -> int:
+        return max(1, min(MIN_NEWCOMER_ROWS,
+                          self.algo.config.num_steps_sampled_before_learning_starts))
+
+    def replay_rows(self, replay):
+        """Rows a learner batch may come from: during a few-shot phase only rows in which
+        a learning agent is present (nothing else trains); None: all rows."""
+        if self.phase != "few_shot" or not self.learning:
+            return None
+        slot_index = self.algo.roma_model_config["slot_index"]
+        return replay.rows_with_slots([slot_index[a] for a in self.learning])
 
     # ------------------------------------------------------------------ leaves
     def remove_agents(self, agent_ids, *, mid_episode: bool = True,
@@ -191,8 +250,10 @@ class DynamicAgents:
                 self.add_agents(team, n, mid_episode=mid, source="schedule")
 
     def on_iteration_end(self) -> None:
-        """Schedule entries that came due, the end of a few-shot phase, long absences."""
+        """Schedule entries that came due, a due "search" init, the end of a few-shot
+        phase, long absences."""
         self.apply_due_schedule()
+        self._run_due_search()
         if self.phase == "few_shot" and self.phase_ends_at is not None and \
                 self.episodes >= self.phase_ends_at:
             if self.algo.config.adaptation_mode == "few_shot_fine_tune":
@@ -213,7 +274,8 @@ class DynamicAgents:
     def _apply_freeze(self) -> None:
         trainable = list(self.learning) if self.phase == "few_shot" else None
         self.algo.learner_group.foreach_learner(
-            lambda lrn, _t=trainable: lrn.set_trainable_agents(_t))
+            lambda lrn, _t=trainable, _lr=self.algo.config.few_shot_lr:
+            lrn.set_trainable_agents(_t, lr=_lr))
 
     def push_weights(self) -> None:
         """The learner's weights of every module to every env runner, applied for sure:
@@ -257,7 +319,8 @@ class DynamicAgents:
         return {"members": self.members, "next_entry": self.next_entry,
                 "episodes": self.episodes, "phase": self.phase,
                 "phase_ends_at": self.phase_ends_at, "learning": list(self.learning),
-                "absent_since": dict(self.absent_since), "events": list(self.events)}
+                "absent_since": dict(self.absent_since), "events": list(self.events),
+                "pending_search": list(self.pending_search), "search_at": self.search_at}
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.roster.set_members(state["members"])
@@ -268,4 +331,6 @@ class DynamicAgents:
         self.learning = list(state["learning"])
         self.absent_since = dict(state["absent_since"])
         self.events = list(state["events"])
+        self.pending_search = list(state.get("pending_search", []))
+        self.search_at = state.get("search_at")
         self._apply_freeze()

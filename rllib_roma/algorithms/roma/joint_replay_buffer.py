@@ -116,15 +116,35 @@ class JointReplayBuffer:
             self.num_added += 1
 
     # ------------------------------------------------------------------ sample
-    def sample(self, batch_size: int) -> dict[str, np.ndarray]:
+    def rows_with_slots(self, slots) -> np.ndarray:
+        """Indices of the stored rows in which any of the agent ``slots`` is present.
+
+        A few-shot phase trains only the joining agents' own parameters, and a row
+        without them gives those no gradient: its batches come from these rows. Cached
+        until the next `add_rows`.
+        """
+        key = (self.num_added, tuple(sorted(int(s) for s in slots)))
+        if getattr(self, "_rows_cache", (None,))[0] != key:
+            present = self._data["agent_slot"][: self._size] if self._data else \
+                np.zeros((0, 0), np.int16)
+            rows = np.flatnonzero(np.isin(present, key[1]).any(axis=1))
+            self._rows_cache = (key, rows)
+        return self._rows_cache[1]
+
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``batch_size`` rows drawn uniformly with replacement (from ``rows`` if given,
+        e.g. `rows_with_slots`)."""
         if batch_size > self.capacity:
             raise ValueError(
                 f"batch size {batch_size} is larger than the replay capacity {self.capacity}; "
                 "allowed: batch size <= capacity"
             )
-        if self._size == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
-        idx = self.rng.integers(0, self._size, size=batch_size)
+        if self._size == 0 or (rows is not None and len(rows) == 0):
+            raise ValueError("cannot sample from an empty replay buffer (or an empty row set)")
+        if rows is None:
+            idx = self.rng.integers(0, self._size, size=batch_size)
+        else:
+            idx = rows[self.rng.integers(0, len(rows), size=batch_size)]
         batch = {k: v[idx] for k, v in self._data.items()}
         batch["agent_slot"] = batch["agent_slot"].astype(np.int64)
         # Which global token each column is; agent slots keep their index, landmarks -1.

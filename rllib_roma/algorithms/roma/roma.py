@@ -71,7 +71,11 @@ ROMA_DEFAULTS = dict(
 DYNAMIC_AGENTS_DEFAULTS = dict(
     few_shot_episodes=1000,                  # paper: 1k
     adaptation_mode="few_shot_fine_tune",    # or "few_shot": old weights stay frozen
-    new_agent_init="mean",                   # or "random" (benchmarks/adaptation.py)
+    new_agent_init="search",                 # type-agnostic; or "all_mean", "random",
+                                             # "team_mean" (reads the team)
+    init_search_episodes=25,                 # "search": episodes of data before choosing
+    few_shot_lr=1e-2,                        # joining agents' lr in the phase (None: the
+                                             # actor_lr / critic_lr)
     remove_module_after_episodes=None,       # None: keep a departed agent's module
     agent_schedule=None,                     # env_config["schedule"] is moved here
 )
@@ -125,8 +129,14 @@ class RoMAConfig(AlgorithmConfig):
 
         ``few_shot_episodes``: length of the few-shot phase after a join, in episodes;
         ``adaptation_mode``: ``"few_shot_fine_tune"`` (then everything trains again) or
-        ``"few_shot"`` (old weights stay frozen); ``new_agent_init``: ``"mean"`` of the
-        new agent's teammates or ``"random"``; ``remove_module_after_episodes``: absence
+        ``"few_shot"`` (old weights stay frozen); ``new_agent_init``: how the new agent's
+        embeddings and selectors start, ``"search"`` (default: the mean of all agents,
+        then, after ``init_search_episodes`` episodes, the existing agent whose copy fits
+        the new agent's replayed rows best by the critics' TD loss; never reads the
+        team), ``"all_mean"``, ``"random"``, or ``"team_mean"`` (the mean of its
+        teammates: uses the team label); ``few_shot_lr``: learning rate of the joining
+        agents' own parameters during the phase (None: ``actor_lr``/``critic_lr``);
+        ``remove_module_after_episodes``: absence
         after which a departed agent's module is removed (None: never);
         ``agent_schedule``: a roster schedule (the env's format, see
         `rllib_roma.envs.schedule`) whose ``at_episode`` counts the algorithm's episodes.
@@ -230,6 +240,15 @@ class RoMAConfig(AlgorithmConfig):
                 self.few_shot_episodes, int) or self.few_shot_episodes < 0:
             raise ValueError(f"few_shot_episodes={self.few_shot_episodes!r} is not allowed; "
                              "it must be an int >= 0 (episodes)")
+        if isinstance(self.init_search_episodes, bool) or not isinstance(
+                self.init_search_episodes, int) or self.init_search_episodes < 0:
+            raise ValueError(f"init_search_episodes={self.init_search_episodes!r} is not "
+                             "allowed; it must be an int >= 0 (episodes)")
+        lr = self.few_shot_lr
+        if lr is not None and (isinstance(lr, bool) or not isinstance(lr, (int, float))
+                               or not lr > 0):
+            raise ValueError(f"few_shot_lr={lr!r} is not allowed; it must be None (the "
+                             "actor_lr / critic_lr) or a number > 0")
         after = self.remove_module_after_episodes
         if after is not None and (isinstance(after, bool) or not isinstance(after, int)
                                   or after < 0):
@@ -371,10 +390,14 @@ class RoMA(Algorithm):
 
         if len(self.replay) < max(cfg.num_steps_sampled_before_learning_starts, 1):
             return
+        # During a few-shot phase only rows with a joining agent carry a gradient.
+        rows = self.dynamic_agents.replay_rows(self.replay)
+        if rows is not None and len(rows) < self.dynamic_agents.min_newcomer_rows():
+            return
         lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME),
                                      default=0)
         for _ in range(cfg.critic_updates_per_cycle):
-            batch = self.replay.sample(cfg.train_batch_size_per_learner)
+            batch = self.replay.sample(cfg.train_batch_size_per_learner, rows)
             ma_batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(batch)},
                                        env_steps=cfg.train_batch_size_per_learner)
             with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):

@@ -54,10 +54,18 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         for name, params in groups.items():
             if not params:
                 continue
-            lr = config.actor_lr if name == "policy" else config.critic_lr
+            lr = self._network_lr(name, config)
+            # Agent modules get no RLlib lr schedule: `after_gradient_based_update` would
+            # reset their lr every update (`core/learner/learner.py:1463`), and a few-shot
+            # phase sets its own (`set_trainable_agents`).
             self.register_optimizer(module_id=module_id, optimizer_name=name,
                                     optimizer=torch.optim.Adam(params, lr=lr), params=params,
-                                    lr_or_lr_schedule=lr)
+                                    lr_or_lr_schedule=lr if module_id == SHARED_MODULE_ID
+                                    else None)
+
+    @staticmethod
+    def _network_lr(network: str, config) -> float:
+        return config.actor_lr if network == "policy" else config.critic_lr
 
     def _optimizer_params(self, module_id, network: str | None = None):
         """(ref, param) held by ``module_id``'s optimizers (only ``network``'s if given)."""
@@ -73,17 +81,27 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 for ref, p in self._optimizer_params(module_id, network) if p.requires_grad]
 
     # ------------------------------------------------------------------ few-shot
-    def set_trainable_agents(self, agent_ids=None) -> None:
+    def set_trainable_agents(self, agent_ids=None, lr: float | None = None) -> None:
         """Only the own parameters of ``agent_ids`` train (few-shot); None: everything.
 
         Acts on ``requires_grad`` of exactly the parameters the optimizers hold (targets
-        are never trainable), which `trainable_parameters` then filters on.
+        are never trainable), which `trainable_parameters` then filters on. ``lr``: the
+        learning rate of those agents' optimizers meanwhile (None: ``actor_lr`` /
+        ``critic_lr``); every other agent module gets its normal rates back.
         """
         allowed = None if agent_ids is None else set(agent_ids)
         for module_id in self._module_optimizers:
             train = allowed is None or module_id in allowed
             for _, p in self._optimizer_params(module_id):
                 p.requires_grad_(train)
+            if module_id == SHARED_MODULE_ID:
+                continue
+            for network in NETWORKS:
+                name = f"{module_id}_{network}"
+                if name in self._named_optimizers:
+                    rate = lr if (lr is not None and allowed is not None and train) \
+                        else self._network_lr(network, self.config)
+                    self._set_optimizer_lr(self._named_optimizers[name], rate)
 
     def frozen_module_ids(self) -> list[str]:
         """Modules none of whose parameters may train now."""
@@ -91,48 +109,83 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 if not any(p.requires_grad for _, p in self._optimizer_params(mid))]
 
     @torch.no_grad()
-    def init_agent_modules(self, agent_ids, reference_ids, method: str) -> None:
-        """Initialises new agents' own parameters (online and target).
-
-        ``"random"``: as built (embedding ~ N(0, 1), selectors 0 = uniform mix).
-        ``"mean"``: the mean of the ``reference_ids`` agents' parameters (the caller passes
-        the new agent's teammates), so it starts acting like its team.
-        """
-        if method == "random" or not reference_ids:
+    def init_agent_modules(self, agent_ids, reference_ids) -> None:
+        """New agents' own parameters (online and target) := the mean of the
+        ``reference_ids`` agents' (the caller picks them: all agents, or teammates).
+        No reference: left as built (embedding ~ N(0, 1), selectors 0 = uniform mix)."""
+        refs = [self.module[r] for r in reference_ids]
+        if not refs:
             return
-        m = self.module
-        refs = [m[r] for r in reference_ids]
         for aid in agent_ids:
-            new = m[aid]
-            for name, p in new.named_parameters():
+            for name, p in self.module[aid].named_parameters():
                 p.copy_(torch.stack([dict(r.named_parameters())[name] for r in refs]).mean(0))
 
+    @torch.no_grad()
+    def search_agent_init(self, agent_ids, candidate_ids, batch: dict) -> dict:
+        """Type-agnostic start by the critic: each new agent takes the own parameters of
+        the candidate agent whose copy fits the replayed rows ``batch`` (rows in which the
+        new agents acted) best, by the critics' TD loss; or keeps its own if those fit
+        better. Reads no team label: what decides is the rewards the new agent's actions
+        earned. New agents are decided one after the other (the others as they are then);
+        every candidate sees the same target-policy noise. Returns {agent: {"chosen":
+        id or None, "td_loss": {candidate or "own": loss}}}.
+        """
+        b = {k: torch.as_tensor(v) for k, v in batch.items()}
+        m = self.module
+        report = {}
+        for aid in agent_ids:
+            own = {n: p.detach().clone() for n, p in m[aid].named_parameters()}
+            losses = {"own": self._scored_td_loss(b)}
+            for cand in candidate_ids:
+                self._copy_own_parameters(dict(m[cand].named_parameters()), m[aid])
+                losses[cand] = self._scored_td_loss(b)
+            chosen = min(losses, key=losses.get)
+            self._copy_own_parameters(own if chosen == "own" else
+                                      dict(m[chosen].named_parameters()), m[aid])
+            report[aid] = {"chosen": None if chosen == "own" else chosen, "td_loss": losses}
+        return report
+
+    @staticmethod
+    def _copy_own_parameters(source: dict, module) -> None:
+        for name, p in module.named_parameters():
+            p.copy_(source[name])
+
+    def _scored_td_loss(self, b) -> float:
+        with torch.random.fork_rng():
+            torch.manual_seed(0)
+            return float(self._critic_pass(b)["loss"])
+
     # ------------------------------------------------------------------ losses
-    def compute_losses(self, *, fwd_out, batch, **kwargs):
-        b = batch[SHARED_MODULE_ID]
-        m, cfg = self.module, self.config
-        shared = m.shared
-        n_actions = m.cfg["num_actions"]
+    def _critic_pass(self, b) -> dict:
+        """The critics on a joint batch: TD targets, both twins' Q, the critic loss, and
+        the inputs the actor loss reuses."""
+        m = self.module
         slot = self._present_slots(b["agent_slot"].long())
         valid = slot >= 0
         tok, msk = b["obs_tokens"].float(), b["obs_mask"].bool()
         token_slot = b["token_slot"].long()
-        actions = b["actions"].long().clamp_min(0)
-
+        onehot = F.one_hot(b["actions"].long().clamp_min(0), m.cfg["num_actions"]).float()
         y = self.td_targets(b, slot)
-
-        # ---- critics
-        onehot = F.one_hot(actions, n_actions).float()
         u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid, onehot)
         qs = [self._q(twin, u, tab, slot, valid, onehot) for twin in range(2)]
-        critic_loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
+        loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
+        return {"slot": slot, "valid": valid, "tok": tok, "msk": msk,
+                "token_slot": token_slot, "onehot": onehot, "y": y, "u": u, "tab": tab,
+                "qs": qs, "loss": loss}
+
+    def compute_losses(self, *, fwd_out, batch, **kwargs):
+        b = batch[SHARED_MODULE_ID]
+        cfg = self.config
+        shared = self.module.shared
+        c = self._critic_pass(b)
+        critic_loss, qs, y, valid = c["loss"], c["qs"], c["y"], c["valid"]
 
         # ---- policies, every policy_delay-th critic update
         self._actor_step = int(shared.critic_update_count.item() + 1) % cfg.policy_delay == 0
         actor_loss = None
         if self._actor_step:
-            actor_loss = self._actor_loss(tok, msk, token_slot, slot, valid, onehot,
-                                          u.detach(), tab)
+            actor_loss = self._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
+                                          valid, c["onehot"], c["u"].detach(), c["tab"])
 
         self._loss_parts = {"critic": critic_loss, "policy": actor_loss}
         self.metrics.log_value((SHARED_MODULE_ID, CRITIC_LOSS_KEY), critic_loss.detach(),
