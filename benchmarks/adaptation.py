@@ -11,14 +11,16 @@ or two of each (→ 4g4r), and the run goes on for ``--cap`` episodes with each 
 * ``few_shot_fine_tune``  — few-shot for ``--few-shot-episodes``, then everything trains;
 * ``scratch``             — a fresh RoMA model trained at the new size (RoMAConfig defaults);
 * ``few_shot_random_init`` (3g3r only) — ``few_shot`` with the new agents' embeddings and
-                            selectors left random instead of the teammates' mean: the
-                            initialisation comparison.
+                            selectors left random instead of the default "search" start.
+                            (The full comparison of starts: `few_shot.py`.)
 
 Adding a baseline (MATD3+Attention, MAAC: a later issue) = one more entry in ``METHODS``.
 
 Every ``--eval-every`` episodes the greedy policy plays ``--eval-episodes`` fixed-seed
 episodes at the new size; its team return is normalized with the anchors of
-`benchmarks/anchors.py` (0 = random, 1 = scripted). "Converged" score of a size = the best
+`benchmarks/anchors.py` (0 = random, 1 = scripted), and the newcomer score of the joined
+agents is recorded beside it (`rllib_roma.evaluation.newcomer_score`; the team score
+hardly sees two newcomers — issue 8). "Converged" score of a size = the best
 method's median over seeds of its mean score over the last 3 evaluations; the target is
 90 % of it; episodes to target are counted from the join, at evaluation resolution, and
 ratios are scratch / few-shot per seed (a method that never reaches the target within the
@@ -79,7 +81,7 @@ def _join(algo, per_team):
     algo.add_agents("red", per_team)
 
 
-def few_shot(size, seed, args, init="mean"):
+def few_shot(size, seed, args, init="search"):
     algo = _adapted(seed, args.num_envs, adaptation_mode="few_shot",
                     few_shot_episodes=args.few_shot_episodes, new_agent_init=init)
     _join(algo, SIZES[size])
@@ -124,26 +126,39 @@ def greedy_return(algo, episodes):
                     episodes=episodes)["team_return"]["green"]
 
 
-def greedy_normalized(algo, size, episodes):
+def scores(algo, size, newcomers, episodes):
+    """Newcomer score of ``newcomers`` (`rllib_roma.evaluation.newcomer_score`) and the
+    team's normalized score: the newcomer score's "module" run is the whole team on its
+    greedy policy, so both come from the same episodes."""
     from rllib_roma.anchors import normalized_score
+    from rllib_roma.evaluation import newcomer_score
 
-    r = greedy_return(algo, episodes)
-    return r, normalized_score("finding_home", size, r)
+    env_config = {**algo.config.env_config, "members": algo.dynamic_agents.members}
+    ns = newcomer_score(algo.learner_group._learner.module, "finding_home", env_config,
+                        newcomers, episodes=episodes)
+    return {"newcomer_score": ns["score"], "newcomer_returns": ns["returns"],
+            "team_return": ns["returns"]["module"],
+            "team_score": normalized_score("finding_home", size, ns["returns"]["module"])}
 
 
 def adaptation_run(method, size, seed, args):
     algo = METHODS[method](size, seed, args)
+    # The agents beyond the 2g2r team (for scratch: the same slots, trained from zero).
+    newcomers = [a for a in algo.dynamic_agents.members
+                 if int(a.rsplit("_", 1)[1]) >= FH_2G2R["num_green"]]
     start, curve, t0 = algo.dynamic_agents.episodes, [], time.perf_counter()
     next_eval = 0
     while True:
         done = algo.dynamic_agents.episodes - start
         if done >= next_eval:
-            r, score = greedy_normalized(algo, size, args.eval_episodes)
-            curve.append({"episodes": done, "team_return": r, "normalized_score": score,
+            sc = scores(algo, size, newcomers, args.eval_episodes)
+            score = sc["team_score"]
+            curve.append({"episodes": done, "normalized_score": score, **sc,
                           "phase": algo.dynamic_agents.phase,
                           "seconds": round(time.perf_counter() - t0, 1)})
             print(f"[{method} {size} seed {seed}] episodes {done:5d} "
-                  f"{algo.dynamic_agents.phase:10s} normalized {score:6.3f}", flush=True)
+                  f"{algo.dynamic_agents.phase:10s} team score {score:6.3f} newcomer score "
+                  f"{sc['newcomer_score']:6.3f}", flush=True)
             next_eval += args.eval_every
             if done >= args.cap:
                 break

@@ -142,9 +142,9 @@ class DynamicAgents:
 
     def _start_few_shot(self, new: list[str], team: str) -> None:
         cfg = self.algo.config
+        reference = self.init_reference(team)
         self.algo.learner_group.foreach_learner(
-            lambda lrn, _n=new, _r=self.init_reference(team):
-            lrn.init_agent_modules(_n, _r))
+            lambda lrn, _n=new, _r=reference: lrn.init_agent_modules(_n, _r))
         if cfg.new_agent_init == "search":
             self.pending_search = sorted(set(self.pending_search) | set(new))
             self.search_at = self.episodes + cfg.init_search_episodes

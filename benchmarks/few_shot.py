@@ -1,0 +1,369 @@
+"""Does the few-shot phase teach a newcomer, without being told its type? (paper V, Fig. 7)
+
+    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000      # stage 1
+    python benchmarks/few_shot.py --seeds 0 1 2 --sizes 3g3r 4g4r          # stage 2
+
+Each seed's 2g2r model (stage 1) gets one (→ 3g3r) or two (→ 4g4r) green and red
+newcomers. The shared weights and the old agents stay bitwise frozen for the whole run
+(mode ``few_shot``, budget = ``--episodes``, the paper's 1000), and only the newcomers'
+ID embeddings and selectors train. A variant (``--variants``) is a start and a set of
+few-shot settings, see `VARIANTS`.
+
+Measure: the **newcomer score** (`rllib_roma.evaluation.newcomer_score`, 40 fixed seeds):
+the old agents play their greedy policy, the newcomers switch between their module,
+random actions and the scripted policy; (R − R_rand) / (R_scripted − R_rand). The same
+measure on two old agents (green_0, red_0) of the 2g2r model, before the join, is the
+seed's **old-agent level**; the target is 0.9 × that, fixed per seed for every variant.
+The team's normalized score is reported beside it.
+
+Also recorded: which existing agent the "search" start copied, every agent's selectors
+(after softmax) at the end — `selectors.png`, the paper's Fig. 7 — and whether the
+shared weights and old agents are bitwise unchanged after the run.
+
+Runs go in ``--parallel`` processes (one torch thread, one Ray CPU each); finished runs
+are kept in ``--out`` and skipped when the command is run again (resumable).
+Writes ``benchmarks/results/few_shot.json``, ``few_shot_3g3r.png``, ``few_shot_4g4r.png``
+and ``selectors.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from adaptation import SIZES, _adapted, _join, scores  # noqa: E402
+from pretrain_2g2r import FH_2G2R, weights_path  # noqa: E402
+from run_metadata import base_metadata  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
+
+#: variant -> `RoMAConfig.dynamic_agents` settings (beside mode few_shot and the budget).
+#: "search" is the default start; "*_v03" are v0.3's settings (lr 1e-3 in the phase).
+VARIANTS = {
+    "search": {"new_agent_init": "search"},
+    "all_mean": {"new_agent_init": "all_mean"},
+    "random": {"new_agent_init": "random"},
+    "team_mean": {"new_agent_init": "team_mean"},
+    "search_v03_lr": {"new_agent_init": "search", "few_shot_lr": None},
+    "random_v03": {"new_agent_init": "random", "few_shot_lr": None},
+    "team_mean_v03": {"new_agent_init": "team_mean", "few_shot_lr": None},
+}
+TYPE_AGNOSTIC = ("search", "all_mean", "random", "search_v03_lr", "random_v03")
+
+
+# ---------------------------------------------------------------------------- measures
+def module_of(algo):
+    return algo.learner_group._learner.module
+
+
+def selectors(algo):
+    """{agent: {"policy": softmax(ζ), "value": softmax(ψ)}} for every agent module."""
+    import torch
+
+    m = module_of(algo)
+    with torch.no_grad():
+        return {a: {"policy": torch.softmax(m[a].policy_selector, -1).tolist(),
+                    "value": torch.softmax(m[a].critic_selector, -1).tolist()}
+                for a in m.agent_module_ids()}
+
+
+def frozen_digest(algo, newcomers):
+    """Hash of every parameter and buffer except the newcomers' (and the update
+    counter, which is bookkeeping): equal before and after = bitwise frozen."""
+    m, h = module_of(algo), hashlib.sha256()
+    for mid in sorted(m.keys()):
+        if mid in newcomers:
+            continue
+        for name, t in sorted(m[mid].state_dict().items()):
+            if name != "critic_update_count":
+                h.update(mid.encode() + name.encode() + t.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def old_agent_level(seed, episodes):
+    """The 2g2r model's own level on the newcomer measure (green_0 and red_0 switched)."""
+    algo = _adapted(seed, 1)
+    try:
+        return scores(algo, "2g2r", OLD_PAIR, episodes)
+    finally:
+        algo.stop()
+
+
+# ---------------------------------------------------------------------------- one run
+def few_shot_run(variant, size, seed, args):
+    algo = _adapted(seed, args.num_envs, adaptation_mode="few_shot",
+                    few_shot_episodes=args.episodes, **VARIANTS[variant])
+    before = frozen_digest(algo, ())
+    members_before = algo.dynamic_agents.members
+    _join(algo, SIZES[size])
+    newcomers = [a for a in algo.dynamic_agents.members if a not in members_before]
+    assert frozen_digest(algo, newcomers) == before
+    start, curve, t0, next_eval = algo.dynamic_agents.episodes, [], time.perf_counter(), 0
+    while True:
+        done = algo.dynamic_agents.episodes - start
+        if done >= next_eval:
+            point = {"episodes": done, **scores(algo, size, newcomers, args.eval_episodes),
+                     "seconds": round(time.perf_counter() - t0, 1)}
+            curve.append(point)
+            print(f"[{variant} {size} seed {seed}] episodes {done:5d} newcomer score "
+                  f"{point['newcomer_score']:6.3f} team score {point['team_score']:6.3f}",
+                  flush=True)
+            next_eval += args.eval_every
+            if done >= args.episodes:
+                break
+        algo.train()
+    events = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
+    old_at_new_size = scores(algo, size, OLD_PAIR, args.eval_episodes)
+    out = {"curve": curve, "newcomers": newcomers, "selectors": selectors(algo),
+           "search": events[0]["result"] if events else None,
+           "old_agents_at_new_size": old_at_new_size["newcomer_score"],
+           "frozen_bitwise_unchanged": frozen_digest(algo, newcomers) == before,
+           "seconds": round(time.perf_counter() - t0, 1)}
+    algo.stop()
+    return out
+
+
+def worker(args):
+    import ray
+    import torch
+
+    import rllib_roma  # noqa: F401
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    if args.worker == "old_level":
+        out = old_agent_level(args.worker_seed, args.eval_episodes)
+    else:
+        out = few_shot_run(args.worker, args.worker_size, args.worker_seed, args)
+    Path(args.out).write_text(json.dumps(out))
+
+
+# ---------------------------------------------------------------------------- summary
+def score_at(curve, episodes):
+    """Newcomer score at the last evaluation at or before ``episodes``."""
+    pts = [p for p in curve if p["episodes"] <= episodes]
+    return pts[-1]["newcomer_score"] if pts else None
+
+
+def team_blocks(sel, agents, network):
+    return int(np.argmax(np.mean([sel[a][network] for a in agents], axis=0)))
+
+
+def selector_match(run):
+    """Per newcomer: do the argmax of its policy / value selectors equal the argmax of
+    its old teammates' mean selector?"""
+    sel, out = run["selectors"], {}
+    for a in run["newcomers"]:
+        team = a.rsplit("_", 1)[0]
+        mates = [b for b in sel if b.startswith(team + "_") and b not in run["newcomers"]]
+        out[a] = {net: int(np.argmax(sel[a][net])) == team_blocks(sel, mates, net)
+                  for net in ("policy", "value")}
+    return out
+
+
+def old_selectors_by_type(sel, newcomers):
+    """Do the old agents' selectors separate by type (both agents of a team on one
+    block, the two teams on different blocks)?"""
+    out = {}
+    for net in ("policy", "value"):
+        blocks = {t: {int(np.argmax(sel[a][net])) for a in sel
+                      if a.startswith(t + "_") and a not in newcomers} for t in ("green", "red")}
+        out[net] = all(len(b) == 1 for b in blocks.values()) and \
+            blocks["green"] != blocks["red"]
+    return out
+
+
+def summarize(out, budget):
+    table = {}
+    for size, by_variant in out["runs"].items():
+        for variant, by_seed in by_variant.items():
+            rows = {}
+            for seed, run in by_seed.items():
+                level = out["old_agents"][seed]["newcomer_score"]
+                target = 0.9 * level
+                reached = next((p["episodes"] for p in run["curve"]
+                                if p["newcomer_score"] >= target), None)
+                rows[seed] = {
+                    "old_agent_level": level, "target": target,
+                    **{f"newcomer_score_at_{e}": score_at(run["curve"], e)
+                       for e in (0, 250, 500, budget)},
+                    "team_score_at_end": run["curve"][-1]["team_score"],
+                    "episodes_to_target": reached,
+                    "final_at_target": run["curve"][-1]["newcomer_score"] >= target,
+                    "frozen_bitwise_unchanged": run["frozen_bitwise_unchanged"],
+                    "search_chose": ({a: r["chosen"] for a, r in run["search"].items()}
+                                     if run["search"] else None),
+                    "selector_match": selector_match(run),
+                    "old_selectors_by_type": old_selectors_by_type(run["selectors"],
+                                                                   run["newcomers"]),
+                }
+            matches = [m for r in rows.values() for m in r["selector_match"].values()]
+            table.setdefault(size, {})[variant] = {
+                "per_seed": rows,
+                "seeds_final_at_target": sum(r["final_at_target"] for r in rows.values()),
+                "seeds": len(rows),
+                "median_final_newcomer_score": float(np.median(
+                    [r[f"newcomer_score_at_{budget}"] for r in rows.values()])),
+                "selector_match_fraction": {
+                    net: float(np.mean([m[net] for m in matches])) for net in ("policy", "value")}
+                if matches else None,
+            }
+    return table
+
+
+# ---------------------------------------------------------------------------- plots
+def plot(out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for size, by_variant in out["runs"].items():
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for variant, by_seed in sorted(by_variant.items()):
+            curves = list(by_seed.values())
+            n = min(len(c["curve"]) for c in curves)
+            x = [p["episodes"] for p in curves[0]["curve"][:n]]
+            y = np.array([[p["newcomer_score"] for p in c["curve"][:n]] for c in curves])
+            ax.plot(x, np.median(y, 0), label=f"{variant} ({len(curves)} seeds)")
+            ax.fill_between(x, y.min(0), y.max(0), alpha=0.15)
+        target = np.median([0.9 * v["newcomer_score"] for v in out["old_agents"].values()])
+        ax.axhline(target, ls="--", c="gray", label="0.9 × old-agent level (median seed)")
+        ax.set_xlabel("few-shot episodes since the join (shared weights frozen)")
+        ax.set_ylabel("newcomer score")
+        ax.set_title(f"2g2r → {size}: newcomers (median, min–max over seeds)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(RESULTS / f"few_shot_{size}.png", dpi=110)
+        plt.close(fig)
+
+    # Fig. 7: every agent's selectors after softmax, coloured by true team.
+    runs = [r for by_v in out["runs"].values() for v, by_s in by_v.items()
+            if v == "search" for r in by_s.values()]
+    if not runs:
+        return
+    rng = np.random.default_rng(0)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, net, title in ((axes[0], "value", "(a) value candidate selectors"),
+                           (axes[1], "policy", "(b) policy candidate selectors")):
+        for run in runs:
+            for a, s in run["selectors"].items():
+                new = a in run["newcomers"]
+                x, y = np.array(s[net][:2]) + rng.normal(0, 0.01, 2)
+                ax.scatter(x, y, c="green" if a.startswith("green") else "red",
+                           marker="^" if new else "o", alpha=0.7,
+                           edgecolors="black" if new else "none")
+        ax.set_xlabel("weight of block 0")
+        ax.set_ylabel("weight of block 1")
+        ax.set_title(title)
+    axes[1].scatter([], [], c="gray", marker="o", label="old agent")
+    axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Selectors after softmax, 'search' start, all sizes and seeds (jittered)")
+    fig.tight_layout()
+    fig.savefig(RESULTS / "selectors.png", dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- main
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
+    p.add_argument("--variants", nargs="+", default=["search"], choices=list(VARIANTS))
+    p.add_argument("--episodes", type=int, default=1000, help="few-shot budget")
+    p.add_argument("--eval-every", type=int, default=125)
+    p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--out", default=str(RESULTS / "few_shot.json"))
+    p.add_argument("--summarize-only", action="store_true")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--worker-size", help=argparse.SUPPRESS)
+    p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    if args.worker:
+        return worker(args)
+    path = Path(args.out)
+    out = json.loads(path.read_text()) if path.exists() else {}
+    if args.summarize_only:
+        return finish(out, path)
+    missing = [s for s in args.seeds if not weights_path(s).exists()]
+    if missing:
+        raise SystemExit(f"no 2g2r model for seeds {missing}; run `python benchmarks/"
+                         f"pretrain_2g2r.py --seeds {' '.join(map(str, missing))}`")
+    if out and out.get("settings", {}).get("episodes") not in (None, args.episodes):
+        raise SystemExit(f"{path} holds runs with another budget; use another --out")
+    out.update({**base_metadata(),
+                "settings": {"episodes": args.episodes, "eval_every": args.eval_every,
+                             "eval_episodes": args.eval_episodes, "num_envs": args.num_envs,
+                             "variants": {v: VARIANTS[v] for v in VARIANTS},
+                             "pretrain": FH_2G2R}})
+    out.setdefault("old_agents", {})
+    out.setdefault("runs", {})
+    jobs = [("old_level", None, s) for s in args.seeds if str(s) not in out["old_agents"]]
+    jobs += [(v, size, s) for size in args.sizes for v in args.variants for s in args.seeds
+             if str(s) not in out["runs"].get(size, {}).get(v, {})]
+    common = [str(x) for x in ("--episodes", args.episodes, "--eval-every", args.eval_every,
+                               "--eval-episodes", args.eval_episodes,
+                               "--num-envs", args.num_envs)]
+
+    def save():
+        path.write_text(json.dumps(out, indent=1))
+
+    def run(job):
+        variant, size, seed = job
+        part = RESULTS / f".part_few_shot_{variant}_{size}_{seed}.json"
+        cmd = [sys.executable, __file__, "--worker", variant, "--worker-seed", str(seed),
+               *(["--worker-size", size] if size else []), *common, "--out", str(part)]
+        subprocess.run(cmd, check=True)
+        result = json.loads(part.read_text())
+        part.unlink()
+        if variant == "old_level":
+            out["old_agents"][str(seed)] = result
+        else:
+            out["runs"].setdefault(size, {}).setdefault(variant, {})[str(seed)] = result
+        save()
+
+    save()
+    old_jobs = [j for j in jobs if j[0] == "old_level"]
+    with ThreadPoolExecutor(args.parallel) as pool:
+        list(pool.map(run, old_jobs))               # targets first: runs are judged on them
+        list(pool.map(run, [j for j in jobs if j[0] != "old_level"]))
+    finish(out, path)
+
+
+def finish(out, path):
+    out["table"] = summarize(out, out["settings"]["episodes"])
+    path.write_text(json.dumps(out, indent=1))
+    plot(out)
+    for size, by_variant in out["table"].items():
+        for variant, row in by_variant.items():
+            print(f"{size} {variant:14s} final newcomer score median "
+                  f"{row['median_final_newcomer_score']:.3f}, seeds at target "
+                  f"{row['seeds_final_at_target']}/{row['seeds']}, selector match "
+                  f"{row['selector_match_fraction']}")
+            for seed, r in row["per_seed"].items():
+                print(f"   seed {seed}: level {r['old_agent_level']:.3f} target "
+                      f"{r['target']:.3f} | " + " ".join(
+                          f"{k.rsplit('_', 1)[1]}:{r[k]:.3f}" for k in r
+                          if k.startswith("newcomer_score_at_")) +
+                      f" | team {r['team_score_at_end']:.3f} | chose {r['search_chose']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,225 @@
+"""Few-shot without the newcomer's type (issue 8): the newcomer score, the type-agnostic
+default start, the few-shot learning rate and batches, and a few-shot phase that learns
+while the shared weights stay bitwise frozen."""
+
+import numpy as np
+import pytest
+import torch
+from rllib_roma.envs.policies import scripted_actions
+from roma_helpers import TINY
+
+import rllib_roma.evaluation as evaluation
+from rllib_roma import RoMAConfig
+from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+
+FH = {"num_green": 1, "num_red": 1, "capacity": 3}
+
+
+# ---------------------------------------------------------------------------- the score
+class ScriptedModule:
+    """Stands in for a trained module: every agent it is asked about plays the scripted
+    policy, except ``random_agents``, which act uniformly at random, drawn exactly as
+    `play_episodes` draws for its "random" controller (one generator per episode, seeded
+    ``seed + episode``, agents in slot order)."""
+
+    def __init__(self, envs, random_agents=(), seed=10_000):
+        self.envs, self.random_agents, self.seed = envs, set(random_agents), seed
+        self._env, self._episode, self.rng = None, -1, None
+
+    def __contains__(self, agent_id):
+        return True
+
+    def forward_inference(self, batch):
+        env = self.envs[-1]
+        if env is not self._env:
+            self._env, self._episode = env, -1
+        if env.steps == 0:                                  # a new episode
+            self._episode += 1
+            self.rng = np.random.default_rng(self.seed + self._episode)
+        scripted = scripted_actions(env)
+        return {a: {"actions": torch.tensor([int(self.rng.integers(5))
+                                             if a in self.random_agents else scripted[a]])}
+                for a in batch}
+
+
+@pytest.fixture
+def recorded_envs(monkeypatch):
+    """`play_episodes` builds its own env; record it so the stand-in module can see it."""
+    envs, make = [], evaluation.make_env
+
+    def recording_make_env(name, **cfg):
+        envs.append(make(name, **cfg))
+        return envs[-1]
+
+    monkeypatch.setattr(evaluation, "make_env", recording_make_env)
+    return envs
+
+
+def test_newcomer_score_is_one_for_scripted_newcomers(recorded_envs):
+    env_config = {"num_green": 2, "num_red": 2}
+    out = evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home", env_config,
+                                    ["green_1", "red_1"], episodes=10)
+    assert out["returns"]["module"] == pytest.approx(out["returns"]["scripted"])
+    assert out["score"] == pytest.approx(1.0)
+    assert out["returns"]["random"] < out["returns"]["scripted"] - 5
+
+
+def test_newcomer_score_is_zero_for_random_newcomers(recorded_envs):
+    env_config = {"num_green": 2, "num_red": 2}
+    module = ScriptedModule(recorded_envs, random_agents=["green_1", "red_1"])
+    out = evaluation.newcomer_score(module, "finding_home", env_config, ["green_1", "red_1"],
+                                    episodes=40)
+    assert out["returns"]["module"] == pytest.approx(out["returns"]["random"])
+    assert out["score"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_newcomer_score_rejects_agents_that_are_not_present(recorded_envs):
+    with pytest.raises(ValueError, match=r"newcomers \['green_5'\].*not present"):
+        evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home",
+                                  {"num_green": 2, "num_red": 2}, ["green_5"], episodes=1)
+    with pytest.raises(ValueError, match="non-empty"):
+        evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home",
+                                  {"num_green": 2, "num_red": 2}, [], episodes=1)
+
+
+# ---------------------------------------------------------------------------- replay rows
+def test_rows_with_slots_finds_exactly_the_rows_with_those_agents():
+    buf = JointReplayBuffer(100, num_agent_slots=4, num_tokens=6, token_dim=3, seed=0)
+
+    def row(slots):
+        n = len(slots)
+        z = np.zeros((n, 6, 3), np.float32)
+        m = np.zeros((n, 6), bool)
+        m[:, slots] = True
+        return {"slots": np.array(slots), "obs_tokens": z, "obs_mask": m, "next_tokens": z,
+                "next_mask": m, "actions": np.zeros(n, int), "rewards": np.zeros(n),
+                "terminated": np.zeros(n, bool), "next_present": np.ones(n, bool)}
+
+    buf.add_rows([row([0, 1]), row([0, 1, 2]), row([0, 1]), row([1, 2, 3])])
+    assert buf.rows_with_slots([2]).tolist() == [1, 3]
+    assert buf.rows_with_slots([3]).tolist() == [3]
+    batch = buf.sample(64, buf.rows_with_slots([2]))
+    assert (batch["agent_slot"] == 2).any(axis=1).all()
+    buf.add_rows([row([2])])                                # the cache follows new rows
+    assert buf.rows_with_slots([2]).tolist() == [1, 3, 4]
+
+
+# ---------------------------------------------------------------------------- the start
+def config(env_config=None, **dynamic):
+    return (RoMAConfig().environment("finding_home", env_config=env_config or dict(FH))
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+            .training(num_steps_sampled_before_learning_starts=100,
+                      train_batch_size_per_learner=32, critic_updates_per_cycle=2, **TINY)
+            .dynamic_agents(**{"few_shot_episodes": 40, **dynamic})
+            .debugging(seed=0))
+
+
+def own_parameters(module, agent_id):
+    return {n: p.detach().clone() for n, p in module[agent_id].named_parameters()}
+
+
+def test_default_start_never_reads_the_team(ray_session):
+    """The default ("search") starts every newcomer at the mean of *all* agents, so a
+    green and a red newcomer start identically; its search then ranks every existing
+    agent of both teams by the TD loss on the newcomer's own rows."""
+    assert RoMAConfig().new_agent_init == "search"
+    starts = {}
+    for team in ("green", "red"):
+        algo = config(init_search_episodes=4).build_algo()
+        try:
+            m = algo.learner_group._learner.module
+            (new,) = algo.add_agents(team)
+            expected = {n: (p + dict(m["red_0"].named_parameters())[n]) / 2
+                        for n, p in m["green_0"].named_parameters()}
+            starts[team] = own_parameters(m, new)
+            for n, p in starts[team].items():
+                assert torch.allclose(p, expected[n]), n
+            while not [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]:
+                algo.train()
+            (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
+            report = event["result"][new]
+            assert set(report["td_loss"]) == {"own", "green_0", "red_0"}
+            chosen = report["chosen"]
+            if chosen is not None:       # an exact copy (the old agent is frozen meanwhile)
+                after, source = own_parameters(m, new), own_parameters(m, chosen)
+                assert all(torch.equal(after[n], source[n]) for n in after)
+        finally:
+            algo.stop()
+    for n in starts["green"]:
+        assert torch.equal(starts["green"][n], starts["red"][n]), n
+
+
+def test_all_mean_and_random_starts(ray_session):
+    algo = config(new_agent_init="all_mean").build_algo()
+    try:
+        m = algo.learner_group._learner.module
+        algo.add_agents("red")
+        assert torch.allclose(m["red_1"].critic_embedding,
+                              (m["green_0"].critic_embedding + m["red_0"].critic_embedding) / 2)
+        assert not algo.dynamic_agents.pending_search
+    finally:
+        algo.stop()
+    algo = config(new_agent_init="random").build_algo()
+    try:
+        m = algo.learner_group._learner.module
+        algo.add_agents("red")
+        assert torch.equal(m["red_1"].policy_selector, torch.zeros_like(
+            m["red_1"].policy_selector))                            # uniform mix, as built
+    finally:
+        algo.stop()
+
+
+def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
+    algo = config(few_shot_lr=0.02, few_shot_episodes=4).build_algo()
+    try:
+        lrn = algo.learner_group._learner
+
+        def lrs(mid):
+            return {n: lrn._named_optimizers[f"{mid}_{n}"].param_groups[0]["lr"]
+                    for n in ("policy", "critic")}
+
+        algo.add_agents("green")
+        assert lrs("green_1") == {"policy": 0.02, "critic": 0.02}
+        assert lrs("green_0") == {"policy": 1e-3, "critic": 1e-3}
+        while algo.dynamic_agents.phase == "few_shot":
+            algo.train()
+        assert lrs("green_1") == {"policy": 1e-3, "critic": 1e-3}
+    finally:
+        algo.stop()
+
+
+def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypatch):
+    algo = config(few_shot_episodes=1000).build_algo()
+    try:
+        while len(algo.replay) < 150:
+            algo.train()                                    # old rows, without green_1
+        algo.add_agents("green", mid_episode=True)
+        seen = []
+        sample = algo.replay.sample
+
+        def recording_sample(n, rows=None):
+            batch = sample(n, rows)
+            seen.append(batch["agent_slot"])
+            return batch
+
+        monkeypatch.setattr(algo.replay, "sample", recording_sample)
+        slot = algo.roma_model_config["slot_index"]["green_1"]
+        for _ in range(12):
+            algo.train()
+        assert algo.dynamic_agents.phase == "few_shot"
+        assert seen, "no few-shot update ran"
+        assert all((s == slot).any(axis=1).all() for s in seen)
+    finally:
+        algo.stop()
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"few_shot_lr": 0}, r"few_shot_lr=0 is not allowed"),
+    ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
+    ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
+    ({"new_agent_init": "mean"}, r"new_agent_init='mean' is not allowed; allowed: "
+                                 r"\['search', 'all_mean', 'random', 'team_mean'\]"),
+])
+def test_bad_few_shot_settings(bad, match):
+    with pytest.raises(ValueError, match=match):
+        config(**bad).validate()
