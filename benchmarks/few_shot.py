@@ -50,7 +50,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
 
 #: variant -> `RoMAConfig.dynamic_agents` settings (beside mode few_shot and the budget).
-#: "search" is the default start; "*_v03" are v0.3's settings (lr 1e-3 in the phase).
+#: "search" is the default start; "*_v03" keep v0.3's learning rate in the phase (1e-3).
 VARIANTS = {
     "search": {"new_agent_init": "search"},
     "all_mean": {"new_agent_init": "all_mean"},
@@ -127,7 +127,8 @@ def few_shot_run(variant, size, seed, args):
     events = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
     old_at_new_size = scores(algo, size, OLD_PAIR, args.eval_episodes)
     out = {"curve": curve, "newcomers": newcomers, "selectors": selectors(algo),
-           "search": events[0]["result"] if events else None,
+           "search": ({"chosen": events[0]["chosen"], "returns": events[0]["returns"],
+                       "episode": events[0]["episode"] - start} if events else None),
            "old_agents_at_new_size": old_at_new_size["newcomer_score"],
            "frozen_bitwise_unchanged": frozen_digest(algo, newcomers) == before,
            "seconds": round(time.perf_counter() - t0, 1)}
@@ -203,8 +204,7 @@ def summarize(out, budget):
                     "episodes_to_target": reached,
                     "final_at_target": run["curve"][-1]["newcomer_score"] >= target,
                     "frozen_bitwise_unchanged": run["frozen_bitwise_unchanged"],
-                    "search_chose": ({a: r["chosen"] for a, r in run["search"].items()}
-                                     if run["search"] else None),
+                    "search_chose": run["search"]["chosen"] if run["search"] else None,
                     "selector_match": selector_match(run),
                     "old_selectors_by_type": old_selectors_by_type(run["selectors"],
                                                                    run["newcomers"]),

@@ -120,8 +120,9 @@ def own_parameters(module, agent_id):
 
 def test_default_start_never_reads_the_team(ray_session):
     """The default ("search") starts every newcomer at the mean of *all* agents, so a
-    green and a red newcomer start identically; its search then ranks every existing
-    agent of both teams by the TD loss on the newcomer's own rows."""
+    green and a red newcomer start identically; then it wears each option (that mean, a
+    copy of every existing agent of either team) for a few episodes, frozen, and keeps
+    the one whose episodes earned it the most."""
     assert RoMAConfig().new_agent_init == "search"
     starts = {}
     for team in ("green", "red"):
@@ -134,15 +135,19 @@ def test_default_start_never_reads_the_team(ray_session):
             starts[team] = own_parameters(m, new)
             for n, p in starts[team].items():
                 assert torch.allclose(p, expected[n]), n
-            while not [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]:
+            while algo.dynamic_agents.search is not None:
+                assert algo.dynamic_agents.nothing_trains()      # the newcomer is frozen
                 algo.train()
             (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
-            report = event["result"][new]
-            assert set(report["td_loss"]) == {"own", "green_0", "red_0"}
-            chosen = report["chosen"]
-            if chosen is not None:       # an exact copy (the old agent is frozen meanwhile)
+            returns = event["returns"][new]
+            assert set(returns) == {"mean", "green_0", "red_0"}
+            assert all(r is not None for r in returns.values())
+            chosen = event["chosen"][new]
+            assert chosen == max(returns, key=returns.get)
+            if chosen != "mean":          # an exact copy (the old agent is frozen meanwhile)
                 after, source = own_parameters(m, new), own_parameters(m, chosen)
                 assert all(torch.equal(after[n], source[n]) for n in after)
+            assert not algo.dynamic_agents.nothing_trains()      # now it trains
         finally:
             algo.stop()
     for n in starts["green"]:
@@ -156,7 +161,7 @@ def test_all_mean_and_random_starts(ray_session):
         algo.add_agents("red")
         assert torch.allclose(m["red_1"].critic_embedding,
                               (m["green_0"].critic_embedding + m["red_0"].critic_embedding) / 2)
-        assert not algo.dynamic_agents.pending_search
+        assert algo.dynamic_agents.search is None
     finally:
         algo.stop()
     algo = config(new_agent_init="random").build_algo()
@@ -170,7 +175,7 @@ def test_all_mean_and_random_starts(ray_session):
 
 
 def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
-    algo = config(few_shot_lr=0.02, few_shot_episodes=4).build_algo()
+    algo = config(few_shot_lr=0.02, few_shot_episodes=4, new_agent_init="all_mean").build_algo()
     try:
         lrn = algo.learner_group._learner
 
@@ -189,7 +194,7 @@ def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
 
 
 def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypatch):
-    algo = config(few_shot_episodes=1000).build_algo()
+    algo = config(few_shot_episodes=1000, new_agent_init="all_mean").build_algo()
     try:
         while len(algo.replay) < 150:
             algo.train()                                    # old rows, without green_1
@@ -223,3 +228,51 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
 def test_bad_few_shot_settings(bad, match):
     with pytest.raises(ValueError, match=match):
         config(**bad).validate()
+
+
+# ---------------------------------------------------------------------------- learning
+LEARN_ENV = {"num_green": 1, "num_red": 1, "capacity": 2}
+
+
+def test_few_shot_phase_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(
+        ray_session):
+    """A 1g1r model learns (dense updates, as in test_roma_learns), then a red newcomer
+    joins from a random start (embedding ~ N(0, 1), uniform selectors). During the
+    few-shot phase only its embeddings and selectors move, and its newcomer score rises."""
+    config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
+              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+              .training(hidden_dim=16, embedding_dim=4, policy_feature_dim=32,
+                        value_feature_dim=32, block_hidden_dim=32,
+                        env_steps_per_cycle=20, train_batch_size_per_learner=256,
+                        num_steps_sampled_before_learning_starts=500,
+                        exploration_timesteps=4000, tau=0.01, gamma=0.95)
+              .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
+                              new_agent_init="random")
+              .debugging(seed=0))
+    algo = config.build_algo()
+    try:
+        for _ in range(LEARN_ITERS):
+            algo.train()
+        m = algo.learner_group._learner.module
+        (new,) = algo.add_agents("red")
+        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
+                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
+        env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
+
+        def score():
+            return evaluation.newcomer_score(m, "finding_home", env_config, [new],
+                                             episodes=30)["score"]
+
+        start = score()
+        for _ in range(FEW_SHOT_ITERS):
+            algo.train()
+        end = score()
+    finally:
+        algo.stop()
+    assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
+    assert end > start + 0.3, (start, end)
+    assert end > 0.5, (start, end)
+
+
+LEARN_ITERS = 1000          # 20k env steps
+FEW_SHOT_ITERS = 300        # 6k env steps = 240 episodes of few-shot

@@ -41,12 +41,14 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+import numpy as np
 from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
     agent_module_spec,
 )
+from rllib_roma.algorithms.roma.start_search import MEAN, StartSearch
 from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
 
 ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
@@ -54,12 +56,9 @@ ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 #: "random" never read the new agent's team; "team_mean" does (it copies the teammates).
 NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 PHASES = ("train", "few_shot", "fine_tune")
-#: Replay rows with a joining agent needed before its few-shot updates (and the "search"
-#: init) use them: ten 25-step episodes, or fewer if learning starts earlier
-#: (`DynamicAgents.min_newcomer_rows`).
+#: Replay rows with a joining agent needed before its few-shot updates use them: ten
+#: 25-step episodes, or fewer if learning starts earlier (`DynamicAgents.min_newcomer_rows`).
 MIN_NEWCOMER_ROWS = 250
-#: Rows the "search" init scores the candidates on.
-SEARCH_BATCH_ROWS = 1024
 
 
 class DynamicAgents:
@@ -81,9 +80,9 @@ class DynamicAgents:
         self.learning: list[str] = []     # agents that train while the rest is frozen
         self.absent_since: dict[str, int] = {}
         self.events: list[dict[str, Any]] = []
-        # "search" init: agents whose start is still to be chosen, and from which episode.
-        self.pending_search: list[str] = []
-        self.search_at: int | None = None
+        # "search" start (`start_search.py`): who wears which option, returns seen.
+        self.search: StartSearch | None = None
+        self._skip_search_returns = False
 
     # ------------------------------------------------------------------ queries
     @property
@@ -145,9 +144,11 @@ class DynamicAgents:
         reference = self.init_reference(team)
         self.algo.learner_group.foreach_learner(
             lambda lrn, _n=new, _r=reference: lrn.init_agent_modules(_n, _r))
-        if cfg.new_agent_init == "search":
-            self.pending_search = sorted(set(self.pending_search) | set(new))
-            self.search_at = self.episodes + cfg.init_search_episodes
+        if cfg.new_agent_init == "search" and cfg.init_search_episodes > 0:
+            if self.search is None:
+                old = [m for m in self.module_ids() if m not in self.learning and m not in new]
+                self.search = StartSearch(old, cfg.init_search_episodes)
+            self.search.add_agents(new, mean_of=reference)
         self.learning = sorted(set(self.learning) | set(new))
         self.phase = "few_shot"
         self.phase_ends_at = self.episodes + cfg.few_shot_episodes
@@ -164,29 +165,40 @@ class DynamicAgents:
             return teammates or self.members
         return self.members
 
-    def _run_due_search(self) -> None:
-        """The "search" init: once the new agents have acted for ``init_search_episodes``
-        episodes (and left at least `MIN_NEWCOMER_ROWS` rows), each takes the own
-        parameters of the existing agent whose copy best explains those rows by the
-        critics' TD loss (`RoMATorchLearner.search_agent_init`)."""
-        if not self.pending_search or self.search_at is None or self.episodes < self.search_at:
+    def _advance_search(self, finish: bool = False) -> None:
+        """The "search" start: the next option (or an agent's final choice) once the
+        current one has been worn for ``init_search_episodes`` episodes; all final
+        choices at once with ``finish`` (the few-shot budget ran out)."""
+        if self.search is None:
             return
-        replay, slot_index = self.algo.replay, self.algo.roma_model_config["slot_index"]
-        rows = replay.rows_with_slots([slot_index[a] for a in self.pending_search])
-        if len(rows) < self.min_newcomer_rows():
-            return
-        batch = replay.sample(min(SEARCH_BATCH_ROWS, replay.capacity), rows)
-        candidates = [m for m in self.module_ids() if m not in self.learning]
-        reports = self.algo.learner_group.foreach_learner(
-            lambda lrn, _a=list(self.pending_search), _c=candidates, _b=batch:
-            lrn.search_agent_init(_a, _c, _b))
-        first = next(iter(reports))               # every learner computes the same
-        if not first.ok:
-            raise first.get()
-        report = first.get()
-        self._log("init_search", self.pending_search, "search", result=report)
-        self.pending_search, self.search_at = [], None
-        self.push_weights()
+        applies = self.search.finish_now() if finish else self.search.step()
+        for agent, option in applies:
+            source = self.search.mean_of[agent] if option == MEAN else [option]
+            self.algo.learner_group.foreach_learner(
+                lambda lrn, _a=agent, _s=source: lrn.init_agent_modules([_a], _s))
+        if applies:
+            self.push_weights()
+            # Episodes running across the switch mix two options: skip the returns of the
+            # next iteration, unless every sample() is whole episodes (then none does).
+            cfg = self.algo.config
+            self._skip_search_returns = cfg.get_rollout_fragment_length() % \
+                self._env.max_cycles != 0
+        if self.search.done:
+            self._log("init_search", list(self.search.chosen), "search",
+                      chosen=dict(self.search.chosen), returns={
+                          a: {o: (float(np.mean(r)) if r else None) for o, r in by.items()}
+                          for a, by in self.search.returns.items()})
+            self.search = None
+            self._apply_freeze()
+
+    def nothing_trains(self) -> bool:
+        """A few-shot phase in which every learning agent is still in its start search:
+        learner updates would change nothing."""
+        return self.phase == "few_shot" and not self.trainable_agents()
+
+    def trainable_agents(self) -> list[str]:
+        undecided = set(self.search.undecided()) if self.search is not None else set()
+        return [a for a in self.learning if a not in undecided]
 
     def min_newcomer_rows(self) -> int:
         return max(1, min(MIN_NEWCOMER_ROWS,
@@ -234,8 +246,18 @@ class DynamicAgents:
                 self._log("remove_module", [aid], "absence")
 
     # ------------------------------------------------------------------ per iteration
-    def count_episodes(self, n: int) -> None:
-        self.episodes += n
+    def observe_episodes(self, episodes) -> None:
+        """Finished episodes: counted, and the searched agent's own returns recorded."""
+        self.episodes += len(episodes)
+        if self.search is None or self.search.current is None:
+            return
+        if self._skip_search_returns:
+            self._skip_search_returns = False
+            return
+        agent = self.search.current[0]
+        for ep in episodes:
+            if agent in ep.agent_episodes:
+                self.search.record({agent: ep.agent_episodes[agent].get_return()})
 
     def apply_due_schedule(self) -> None:
         """Applies the schedule entries whose ``at_episode`` has been reached."""
@@ -253,9 +275,10 @@ class DynamicAgents:
         """Schedule entries that came due, a due "search" init, the end of a few-shot
         phase, long absences."""
         self.apply_due_schedule()
-        self._run_due_search()
+        self._advance_search()
         if self.phase == "few_shot" and self.phase_ends_at is not None and \
                 self.episodes >= self.phase_ends_at:
+            self._advance_search(finish=True)
             if self.algo.config.adaptation_mode == "few_shot_fine_tune":
                 self.phase, self.learning = "fine_tune", []
                 self._apply_freeze()
@@ -272,7 +295,7 @@ class DynamicAgents:
 
     # ------------------------------------------------------------------ plumbing
     def _apply_freeze(self) -> None:
-        trainable = list(self.learning) if self.phase == "few_shot" else None
+        trainable = self.trainable_agents() if self.phase == "few_shot" else None
         self.algo.learner_group.foreach_learner(
             lambda lrn, _t=trainable, _lr=self.algo.config.few_shot_lr:
             lrn.set_trainable_agents(_t, lr=_lr))
@@ -320,7 +343,7 @@ class DynamicAgents:
                 "episodes": self.episodes, "phase": self.phase,
                 "phase_ends_at": self.phase_ends_at, "learning": list(self.learning),
                 "absent_since": dict(self.absent_since), "events": list(self.events),
-                "pending_search": list(self.pending_search), "search_at": self.search_at}
+                "search": self.search.get_state() if self.search is not None else None}
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.roster.set_members(state["members"])
@@ -331,6 +354,6 @@ class DynamicAgents:
         self.learning = list(state["learning"])
         self.absent_since = dict(state["absent_since"])
         self.events = list(state["events"])
-        self.pending_search = list(state.get("pending_search", []))
-        self.search_at = state.get("search_at")
+        search = state.get("search")
+        self.search = StartSearch.from_state(search) if search is not None else None
         self._apply_freeze()

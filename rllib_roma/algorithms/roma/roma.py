@@ -73,7 +73,7 @@ DYNAMIC_AGENTS_DEFAULTS = dict(
     adaptation_mode="few_shot_fine_tune",    # or "few_shot": old weights stay frozen
     new_agent_init="search",                 # type-agnostic; or "all_mean", "random",
                                              # "team_mean" (reads the team)
-    init_search_episodes=25,                 # "search": episodes of data before choosing
+    init_search_episodes=20,                 # "search": episodes each option is worn
     few_shot_lr=1e-2,                        # joining agents' lr in the phase (None: the
                                              # actor_lr / critic_lr)
     remove_module_after_episodes=None,       # None: keep a departed agent's module
@@ -130,11 +130,12 @@ class RoMAConfig(AlgorithmConfig):
         ``few_shot_episodes``: length of the few-shot phase after a join, in episodes;
         ``adaptation_mode``: ``"few_shot_fine_tune"`` (then everything trains again) or
         ``"few_shot"`` (old weights stay frozen); ``new_agent_init``: how the new agent's
-        embeddings and selectors start, ``"search"`` (default: the mean of all agents,
-        then, after ``init_search_episodes`` episodes, the existing agent whose copy fits
-        the new agent's replayed rows best by the critics' TD loss; never reads the
-        team), ``"all_mean"``, ``"random"``, or ``"team_mean"`` (the mean of its
-        teammates: uses the team label); ``few_shot_lr``: learning rate of the joining
+        embeddings and selectors start, ``"search"`` (default: each new agent in turn
+        wears the mean of all agents and a copy of each existing agent's own parameters
+        for ``init_search_episodes`` episodes each, and keeps the one with the highest
+        mean return of its own; never reads the team, see `start_search.py`),
+        ``"all_mean"``, ``"random"``, or ``"team_mean"`` (the mean of its teammates:
+        uses the team label); ``few_shot_lr``: learning rate of the joining
         agents' own parameters during the phase (None: ``actor_lr``/``critic_lr``);
         ``remove_module_after_episodes``: absence
         after which a departed agent's module is removed (None: never);
@@ -385,14 +386,15 @@ class RoMA(Algorithm):
         finished = self._assembler.add(episodes)
         for episode in finished:
             self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
-        self.dynamic_agents.count_episodes(len(finished))
+        self.dynamic_agents.observe_episodes(finished)
         self.metrics.log_value("replay_rows", len(self.replay), window=1)
 
         if len(self.replay) < max(cfg.num_steps_sampled_before_learning_starts, 1):
             return
         # During a few-shot phase only rows with a joining agent carry a gradient.
         rows = self.dynamic_agents.replay_rows(self.replay)
-        if rows is not None and len(rows) < self.dynamic_agents.min_newcomer_rows():
+        if rows is not None and (len(rows) < self.dynamic_agents.min_newcomer_rows()
+                                 or self.dynamic_agents.nothing_trains()):
             return
         lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME),
                                      default=0)

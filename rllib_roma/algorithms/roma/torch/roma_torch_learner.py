@@ -120,41 +120,6 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             for name, p in self.module[aid].named_parameters():
                 p.copy_(torch.stack([dict(r.named_parameters())[name] for r in refs]).mean(0))
 
-    @torch.no_grad()
-    def search_agent_init(self, agent_ids, candidate_ids, batch: dict) -> dict:
-        """Type-agnostic start by the critic: each new agent takes the own parameters of
-        the candidate agent whose copy fits the replayed rows ``batch`` (rows in which the
-        new agents acted) best, by the critics' TD loss; or keeps its own if those fit
-        better. Reads no team label: what decides is the rewards the new agent's actions
-        earned. New agents are decided one after the other (the others as they are then);
-        every candidate sees the same target-policy noise. Returns {agent: {"chosen":
-        id or None, "td_loss": {candidate or "own": loss}}}.
-        """
-        b = {k: torch.as_tensor(v) for k, v in batch.items()}
-        m = self.module
-        report = {}
-        for aid in agent_ids:
-            own = {n: p.detach().clone() for n, p in m[aid].named_parameters()}
-            losses = {"own": self._scored_td_loss(b)}
-            for cand in candidate_ids:
-                self._copy_own_parameters(dict(m[cand].named_parameters()), m[aid])
-                losses[cand] = self._scored_td_loss(b)
-            chosen = min(losses, key=losses.get)
-            self._copy_own_parameters(own if chosen == "own" else
-                                      dict(m[chosen].named_parameters()), m[aid])
-            report[aid] = {"chosen": None if chosen == "own" else chosen, "td_loss": losses}
-        return report
-
-    @staticmethod
-    def _copy_own_parameters(source: dict, module) -> None:
-        for name, p in module.named_parameters():
-            p.copy_(source[name])
-
-    def _scored_td_loss(self, b) -> float:
-        with torch.random.fork_rng():
-            torch.manual_seed(0)
-            return float(self._critic_pass(b)["loss"])
-
     # ------------------------------------------------------------------ losses
     def _critic_pass(self, b) -> dict:
         """The critics on a joint batch: TD targets, both twins' Q, the critic loss, and

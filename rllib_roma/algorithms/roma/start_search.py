@@ -1,0 +1,112 @@
+"""The "search" start of a joining agent: try on the existing agents' identities, keep the
+one that earns the most.
+
+Why: a newcomer's type is not in its observation, so its ID embedding must say it. Its
+gradient few-shot alone is unreliable (newcomer scores 0.04 → 0.37 and 0.28 → 0.10 over
+1000 episodes in two seeds, `benchmarks/results/few_shot_levers.json`): the policy
+follows the frozen critic, which does not know the newcomer yet. The shared layers
+already know every *existing* identity, though. So each newcomer in turn wears each
+option for ``episodes_per_option`` training episodes — the mean of all agents (its
+start) and then a copy of each existing agent's own parameters (embeddings and
+selectors) — and keeps the option with the highest mean return of its own. What decides
+is the newcomer's own reward, never its team label.
+
+This class only keeps the books (which agent wears what, the returns seen); the driver
+(`dynamic_agents.DynamicAgents`) applies the options on the learner(s) and runners.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: The option that is the newcomer's own start (the mean of all agents at its join).
+MEAN = "mean"
+
+
+class StartSearch:
+    def __init__(self, candidates, episodes_per_option: int):
+        self.options = [MEAN, *candidates]
+        self.episodes_per_option = episodes_per_option
+        self.agents: list[str] = []          # still to decide; agents[0] is being tried
+        self.mean_of: dict[str, list[str]] = {}
+        self.index = 0                       # option that agents[0] wears now
+        self.returns: dict[str, dict[str, list[float]]] = {}
+        self.chosen: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def done(self) -> bool:
+        return not self.agents
+
+    @property
+    def current(self) -> tuple[str, str] | None:
+        """(agent, option) being tried now."""
+        return (self.agents[0], self.options[self.index]) if self.agents else None
+
+    def undecided(self) -> list[str]:
+        return list(self.agents)
+
+    # ------------------------------------------------------------------ updates
+    def add_agents(self, agents, mean_of) -> None:
+        """New joiners wait their turn wearing their start (the mean of ``mean_of``)."""
+        for a in agents:
+            if a not in self.agents and a not in self.chosen:
+                self.agents.append(a)
+                self.mean_of[a] = list(mean_of)
+                self.returns[a] = {o: [] for o in self.options}
+
+    def record(self, agent_returns: dict[str, float]) -> None:
+        """Own episode returns of the agent being tried (other agents' are ignored)."""
+        if self.current is None:
+            return
+        agent, option = self.current
+        if agent in agent_returns:
+            self.returns[agent][option].append(float(agent_returns[agent]))
+
+    def step(self) -> list[tuple[str, str]]:
+        """Moves on once the current option has its episodes. Returns the (agent,
+        option) pairs to apply now: the next option, or an agent's final choice."""
+        if self.current is None:
+            return []
+        agent, option = self.current
+        if len(self.returns[agent][option]) < self.episodes_per_option:
+            return []
+        if self.index + 1 < len(self.options):
+            self.index += 1
+            return [(agent, self.options[self.index])]
+        return self._decide()
+
+    def finish_now(self) -> list[tuple[str, str]]:
+        """The few-shot budget ran out: every agent keeps the best option it has tried
+        (its start if it has tried none)."""
+        out = []
+        while self.agents:
+            out += self._decide()
+        return out
+
+    def _decide(self) -> list[tuple[str, str]]:
+        agent = self.agents.pop(0)
+        tried = {o: np.mean(r) for o, r in self.returns[agent].items() if r}
+        best = max(tried, key=tried.get) if tried else MEAN
+        self.chosen[agent] = best
+        self.index = 0
+        return [(agent, best)]
+
+    # ------------------------------------------------------------------ checkpoints
+    def get_state(self) -> dict[str, Any]:
+        return {"options": self.options, "episodes_per_option": self.episodes_per_option,
+                "agents": self.agents, "mean_of": self.mean_of, "index": self.index,
+                "returns": self.returns, "chosen": self.chosen}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> StartSearch:
+        search = cls(state["options"][1:], state["episodes_per_option"])
+        search.agents = list(state["agents"])
+        search.mean_of = {a: list(m) for a, m in state["mean_of"].items()}
+        search.index = state["index"]
+        search.returns = {a: {o: list(r) for o, r in by.items()}
+                          for a, by in state["returns"].items()}
+        search.chosen = dict(state["chosen"])
+        return search
