@@ -50,17 +50,20 @@ RESULTS = Path(__file__).resolve().parent / "results"
 OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
 
 #: variant -> `RoMAConfig.dynamic_agents` settings (beside mode few_shot and the budget).
-#: "search" is the default start; "*_v03" keep v0.3's learning rate in the phase (1e-3).
+#: "search" is the default start. The levers: "*_v03" = v0.3's gradient few-shot (lr 1e-3,
+#: every agent's policy term); "*_lr" = only the few-shot lr raised to 1e-2; the plain
+#: names also count only the newcomers' own policy terms (today's defaults).
+V03 = {"few_shot_lr": None, "few_shot_actor_loss": "all"}     # v0.3's gradient few-shot
 VARIANTS = {
     "search": {"new_agent_init": "search"},
     "all_mean": {"new_agent_init": "all_mean"},
     "random": {"new_agent_init": "random"},
-    "team_mean": {"new_agent_init": "team_mean"},
-    "search_v03_lr": {"new_agent_init": "search", "few_shot_lr": None},
-    "random_v03": {"new_agent_init": "random", "few_shot_lr": None},
-    "team_mean_v03": {"new_agent_init": "team_mean", "few_shot_lr": None},
+    "team_mean": {"new_agent_init": "team_mean"},            # reads the team label
+    "random_v03": {"new_agent_init": "random", **V03},
+    "random_lr": {"new_agent_init": "random", "few_shot_actor_loss": "all"},
+    "all_mean_lr": {"new_agent_init": "all_mean", "few_shot_actor_loss": "all"},
+    "team_mean_lr": {"new_agent_init": "team_mean", "few_shot_actor_loss": "all"},
 }
-TYPE_AGNOSTIC = ("search", "all_mean", "random", "search_v03_lr", "random_v03")
 
 
 # ---------------------------------------------------------------------------- measures
@@ -224,7 +227,9 @@ def summarize(out, budget):
 
 
 # ---------------------------------------------------------------------------- plots
-def plot(out):
+def plot(out, stem="few_shot"):
+    """``<stem>_<size>.png`` (newcomer score curves) and the selector scatter
+    (``selectors.png`` for the main results, else ``<stem>_selectors.png``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -246,7 +251,7 @@ def plot(out):
         ax.set_title(f"2g2r → {size}: newcomers (median, min–max over seeds)")
         ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(RESULTS / f"few_shot_{size}.png", dpi=110)
+        fig.savefig(RESULTS / f"{stem}_{size}.png", dpi=110)
         plt.close(fig)
 
     # Fig. 7: every agent's selectors after softmax, coloured by true team.
@@ -273,7 +278,8 @@ def plot(out):
     axes[1].legend(fontsize=8)
     fig.suptitle("Selectors after softmax, 'search' start, all sizes and seeds (jittered)")
     fig.tight_layout()
-    fig.savefig(RESULTS / "selectors.png", dpi=110)
+    name = "selectors.png" if stem == "few_shot" else f"{stem}_selectors.png"
+    fig.savefig(RESULTS / name, dpi=110)
     plt.close(fig)
 
 
@@ -350,7 +356,7 @@ def main(argv=None):
 def finish(out, path):
     out["table"] = summarize(out, out["settings"]["episodes"])
     path.write_text(json.dumps(out, indent=1))
-    plot(out)
+    plot(out, path.stem)
     for size, by_variant in out["table"].items():
         for variant, row in by_variant.items():
             print(f"{size} {variant:14s} final newcomer score median "

@@ -19,7 +19,10 @@ def config(env_config=None, num_env_runners=0, **dynamic):
             .training(num_steps_sampled_before_learning_starts=100,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=2,
                       **TINY)
-            .dynamic_agents(**{"few_shot_episodes": 8, **dynamic})
+            # "all_mean": the newcomer trains from its join on (the default "search"
+            # keeps it frozen while it tries options: tests/test_few_shot.py).
+            .dynamic_agents(**{"few_shot_episodes": 8, "new_agent_init": "all_mean",
+                               **dynamic})
             .debugging(seed=0))
 
 

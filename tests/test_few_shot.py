@@ -232,13 +232,15 @@ def test_bad_few_shot_settings(bad, match):
 
 # ---------------------------------------------------------------------------- learning
 LEARN_ENV = {"num_green": 1, "num_red": 1, "capacity": 2}
+LEARN_ITERS = 1000          # 20k env steps at 1g1r
+SEARCH_EPISODES = 12        # per option: mean, green_0, red_0
 
 
-def test_few_shot_phase_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(
-        ray_session):
-    """A 1g1r model learns (dense updates, as in test_roma_learns), then a red newcomer
-    joins from a random start (embedding ~ N(0, 1), uniform selectors). During the
-    few-shot phase only its embeddings and selectors move, and its newcomer score rises."""
+def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
+    """A 1g1r model learns (dense updates, as in test_roma_learns); then a red newcomer
+    joins with the default start. It starts at the mean of both agents, not knowing its
+    type; after the few-shot search its newcomer score has risen, and every other weight
+    is bitwise what it was at the join."""
     config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
               .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
               .training(hidden_dim=16, embedding_dim=4, policy_feature_dim=32,
@@ -247,7 +249,7 @@ def test_few_shot_phase_raises_the_newcomer_score_with_shared_weights_bitwise_fr
                         num_steps_sampled_before_learning_starts=500,
                         exploration_timesteps=4000, tau=0.01, gamma=0.95)
               .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              new_agent_init="random")
+                              init_search_episodes=SEARCH_EPISODES)
               .debugging(seed=0))
     algo = config.build_algo()
     try:
@@ -264,15 +266,14 @@ def test_few_shot_phase_raises_the_newcomer_score_with_shared_weights_bitwise_fr
                                              episodes=30)["score"]
 
         start = score()
-        for _ in range(FEW_SHOT_ITERS):
+        while algo.dynamic_agents.search is not None:
+            algo.train()
+        for _ in range(20):                                 # and some gradient few-shot
             algo.train()
         end = score()
+        (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
     finally:
         algo.stop()
     assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
-    assert end > start + 0.3, (start, end)
-    assert end > 0.5, (start, end)
-
-
-LEARN_ITERS = 1000          # 20k env steps
-FEW_SHOT_ITERS = 300        # 6k env steps = 240 episodes of few-shot
+    assert end > start + 0.2, (start, end, event)
+    assert end > 0.6, (start, end, event)

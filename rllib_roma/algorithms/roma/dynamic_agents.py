@@ -56,6 +56,8 @@ ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 #: "random" never read the new agent's team; "team_mean" does (it copies the teammates).
 NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 PHASES = ("train", "few_shot", "fine_tune")
+#: Whose policy terms the actor loss counts in a few-shot phase (see the torch learner).
+FEW_SHOT_ACTOR_LOSSES = ("own", "all")
 #: Replay rows with a joining agent needed before its few-shot updates use them: ten
 #: 25-step episodes, or fewer if learning starts earlier (`DynamicAgents.min_newcomer_rows`).
 MIN_NEWCOMER_ROWS = 250

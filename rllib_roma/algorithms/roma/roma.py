@@ -42,6 +42,7 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
 )
 from rllib_roma.algorithms.roma.dynamic_agents import (
     ADAPTATION_MODES,
+    FEW_SHOT_ACTOR_LOSSES,
     NEW_AGENT_INITS,
     DynamicAgents,
 )
@@ -76,6 +77,7 @@ DYNAMIC_AGENTS_DEFAULTS = dict(
     init_search_episodes=20,                 # "search": episodes each option is worn
     few_shot_lr=1e-2,                        # joining agents' lr in the phase (None: the
                                              # actor_lr / critic_lr)
+    few_shot_actor_loss="own",               # or "all" (v0.3): whose policy terms count
     remove_module_after_episodes=None,       # None: keep a departed agent's module
     agent_schedule=None,                     # env_config["schedule"] is moved here
 )
@@ -137,6 +139,8 @@ class RoMAConfig(AlgorithmConfig):
         ``"all_mean"``, ``"random"``, or ``"team_mean"`` (the mean of its teammates:
         uses the team label); ``few_shot_lr``: learning rate of the joining
         agents' own parameters during the phase (None: ``actor_lr``/``critic_lr``);
+        ``few_shot_actor_loss``: ``"own"`` (the joining agents' own policy terms only, as
+        MADDPG moves agent i with its own Q_i) or ``"all"`` (every agent's term, v0.3);
         ``remove_module_after_episodes``: absence
         after which a departed agent's module is removed (None: never);
         ``agent_schedule``: a roster schedule (the env's format, see
@@ -256,7 +260,8 @@ class RoMAConfig(AlgorithmConfig):
             raise ValueError(f"remove_module_after_episodes={after!r} is not allowed; it "
                              "must be None (keep) or an int >= 0 (episodes)")
         for name, allowed in (("adaptation_mode", ADAPTATION_MODES),
-                              ("new_agent_init", NEW_AGENT_INITS)):
+                              ("new_agent_init", NEW_AGENT_INITS),
+                              ("few_shot_actor_loss", FEW_SHOT_ACTOR_LOSSES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; allowed: "
                                  f"{list(allowed)}")

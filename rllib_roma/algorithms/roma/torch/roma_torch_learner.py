@@ -41,6 +41,9 @@ NETWORKS = ("policy", "critic")
 
 
 class RoMATorchLearner(RoMALearner, TorchLearner):
+    #: Slots of the agents that learn in a few-shot phase (None: not in one).
+    _few_shot_slots: torch.Tensor | None = None
+
     # ------------------------------------------------------------------ optimizers
     def configure_optimizers_for_module(self, module_id, config=None):
         """Two optimizers per module, "policy" and "critic": each parameter in exactly one."""
@@ -90,6 +93,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         ``critic_lr``); every other agent module gets its normal rates back.
         """
         allowed = None if agent_ids is None else set(agent_ids)
+        slot_index = self.module.cfg["slot_index"]
+        self._few_shot_slots = None if allowed is None else torch.tensor(
+            sorted(slot_index[a] for a in allowed), dtype=torch.long)
         for module_id in self._module_optimizers:
             train = allowed is None or module_id in allowed
             for _, p in self._optimizer_params(module_id):
@@ -202,15 +208,27 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         return m.critic_values(twin, x, present, slot, tab, target=target)
 
     def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot, u, tab):
-        """u: the critic's features of (O, replayed a), detached; tab: its per-slot tables."""
+        """u: the critic's features of (O, replayed a), detached; tab: its per-slot tables.
+
+        The agents whose policy terms count: every present agent, or in a few-shot phase
+        only the learning ones (``few_shot_actor_loss="own"``). MADDPG moves agent i's own
+        parameters with its own Q_i; with all terms (``"all"``, v0.3), a newcomer's
+        embedding (a token embedding in everyone's observation) is also pushed to steer
+        the *frozen* old agents' policies toward what the frozen critic rates high.
+        """
         m, cfg = self.module, self.config
         B, A = slot.shape
+        own_terms = self._few_shot_slots is not None and cfg.few_shot_actor_loss == "own"
+        acting = valid & torch.isin(slot, self._few_shot_slots.to(slot.device)) \
+            if own_terms else valid
+        if not acting.any():
+            return None
         tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
-        flat = valid.nonzero(as_tuple=True)
+        flat = acting.nonzero(as_tuple=True)
         logits, raw = m.policy_logits(tok[flat], msk[flat], slot[flat],
                                       token_slot=token_slot[0], with_raw=True)
         a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)   # ST
-        actions_pi = torch.zeros_like(onehot).index_put(flat, a_pi)
+        actions_pi = onehot.index_put(flat, a_pi)             # the others as replayed
         with torch.no_grad():
             x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
         u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, valid, actions_pi, tab=tab)
@@ -223,7 +241,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         q_own = q.diagonal(dim1=1, dim2=2)                                    # (B, A)
         # MADDPG's regularizer on the raw network outputs (not on the mixture's log-probs,
         # which would pull every policy toward uniform).
-        return -q_own[valid].mean() + cfg.policy_regularization * (raw ** 2).mean()
+        return -q_own[acting].mean() + cfg.policy_regularization * (raw ** 2).mean()
 
     def _rewards(self, rewards, slot, valid):
         """``reward_mode``: each agent's own reward, its team's mean, or the global mean."""
