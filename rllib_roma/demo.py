@@ -53,8 +53,10 @@ def main(argv=None):
     parser.add_argument("--out", default="demo_output")
     parser.add_argument("--initial-episodes", type=int, default=1400,
                         help="episodes at 2g2r before the first join (0: skip training)")
-    parser.add_argument("--stage-episodes", type=int, default=100)
-    parser.add_argument("--few-shot-episodes", type=int, default=60)
+    parser.add_argument("--stage-episodes", type=int, default=150)
+    parser.add_argument("--few-shot-episodes", type=int, default=100)
+    parser.add_argument("--init-search-episodes", type=int, default=5,
+                        help="the default 'search' start: episodes per option")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     out = Path(args.out)
@@ -98,7 +100,8 @@ def train_demo(args, out: Path):
     from rllib_roma.join_example import JoinStages, run_join
 
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    stages = JoinStages(args.initial_episodes, args.stage_episodes, args.few_shot_episodes)
+    stages = JoinStages(args.initial_episodes, args.stage_episodes, args.few_shot_episodes,
+                        args.init_search_episodes)
     print(f"== RoMA on finding_home, team changes at episodes {stages.boundaries()[:3]}")
     algo = run_join(stages, num_envs=4, seed=0)
     members = algo.dynamic_agents.members

@@ -232,48 +232,82 @@ def test_bad_few_shot_settings(bad, match):
 
 # ---------------------------------------------------------------------------- learning
 LEARN_ENV = {"num_green": 1, "num_red": 1, "capacity": 2}
-LEARN_ITERS = 1000          # 20k env steps at 1g1r
-SEARCH_EPISODES = 12        # per option: mean, green_0, red_0
+
+
+def clone_scripted_policy(algo, env_config, episodes=30, steps=400):
+    """Makes the policy competent in seconds: behaviour cloning of the scripted policy
+    into the shared policy layers and the old agents' embeddings and selectors (RL would
+    take minutes; the few-shot search under test only needs agents that differ by type)."""
+    from rllib_roma.envs import make_env
+    from torch.nn import functional as F
+
+    env = make_env("finding_home", **env_config)
+    tok, msk, slot, act = [], [], [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=ep)
+        while env.agents:
+            actions = scripted_actions(env)
+            for a, o in obs.items():
+                if a in actions:
+                    tok.append(o["tokens"])
+                    msk.append(o["mask"] > 0.5)
+                    slot.append(env.roster.slot_index[a])
+                    act.append(actions[a])
+            obs, *_ = env.step(actions)
+    tok, msk = torch.tensor(np.array(tok)), torch.tensor(np.array(msk))
+    slot, act = torch.tensor(slot), torch.tensor(act)
+    m = algo.learner_group._learner.module
+    agents = [m[a] for a in m.agent_module_ids()]
+    params = list(m.shared.policy.parameters()) + [
+        p for a in agents for p in (a.policy_embedding, a.policy_selector)]
+    opt = torch.optim.Adam(params, lr=3e-3)
+    for _ in range(steps):
+        loss = F.nll_loss(m.policy_logits(tok, msk, slot), act)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        m.shared.target_policy.load_state_dict(m.shared.policy.state_dict())
+        for a in agents:
+            for name in ("policy_embedding", "policy_selector"):
+                a.target[name].copy_(getattr(a, name))
+    algo.dynamic_agents.push_weights()
+    return float(loss)
 
 
 def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
-    """A 1g1r model learns (dense updates, as in test_roma_learns); then a red newcomer
-    joins with the default start. It starts at the mean of both agents, not knowing its
-    type; after the few-shot search its newcomer score has risen, and every other weight
-    is bitwise what it was at the join."""
+    """A red newcomer joins a competent 1g1r team with the default start: the mean of
+    both agents, i.e. not knowing its type. Its few-shot search in real training
+    episodes raises its newcomer score, while every other weight stays bitwise frozen."""
     config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
               .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              .training(hidden_dim=16, embedding_dim=4, policy_feature_dim=32,
-                        value_feature_dim=32, block_hidden_dim=32,
-                        env_steps_per_cycle=20, train_batch_size_per_learner=256,
-                        num_steps_sampled_before_learning_starts=500,
-                        exploration_timesteps=4000, tau=0.01, gamma=0.95)
+              .training(exploration_initial_epsilon=0.05, **TINY)
               .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              init_search_episodes=SEARCH_EPISODES)
+                              init_search_episodes=12)
               .debugging(seed=0))
     algo = config.build_algo()
     try:
-        for _ in range(LEARN_ITERS):
-            algo.train()
+        clone_scripted_policy(algo, LEARN_ENV)
         m = algo.learner_group._learner.module
         (new,) = algo.add_agents("red")
         frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
                   for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
         env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
 
-        def score():
-            return evaluation.newcomer_score(m, "finding_home", env_config, [new],
-                                             episodes=30)["score"]
+        def score(agents):
+            return evaluation.newcomer_score(m, "finding_home", env_config, agents,
+                                             episodes=20)["score"]
 
-        start = score()
+        old_level, start = score(["red_0"]), score([new])
         while algo.dynamic_agents.search is not None:
             algo.train()
-        for _ in range(20):                                 # and some gradient few-shot
-            algo.train()
-        end = score()
+        end = score([new])
         (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
     finally:
         algo.stop()
+    assert old_level > 0.5, old_level                     # the old team is competent
     assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
-    assert end > start + 0.2, (start, end, event)
-    assert end > 0.6, (start, end, event)
+    assert event["chosen"][new] == "red_0", event         # its own type, found by return
+    # Measured: start -0.20, end 0.60, the old red agent 0.69 on the same measure.
+    assert end > start + 0.3, (start, end, old_level)
+    assert end > 0.5, (start, end, old_level)
