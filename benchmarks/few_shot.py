@@ -156,9 +156,9 @@ def worker(args):
 
 # ---------------------------------------------------------------------------- summary
 def score_at(curve, episodes):
-    """Newcomer score at the last evaluation at or before ``episodes``."""
-    pts = [p for p in curve if p["episodes"] <= episodes]
-    return pts[-1]["newcomer_score"] if pts else None
+    """Newcomer score at the evaluation nearest to ``episodes`` (evaluations fall at
+    whole training iterations: 0, 128, 252, ... with 4 envs)."""
+    return min(curve, key=lambda p: abs(p["episodes"] - episodes))["newcomer_score"]
 
 
 def team_blocks(sel, agents, network):
@@ -204,6 +204,7 @@ def summarize(out, budget):
                     **{f"newcomer_score_at_{e}": score_at(run["curve"], e)
                        for e in (0, 250, 500, budget)},
                     "team_score_at_end": run["curve"][-1]["team_score"],
+                    "old_agents_at_new_size": run["old_agents_at_new_size"],
                     "episodes_to_target": reached,
                     "final_at_target": run["curve"][-1]["newcomer_score"] >= target,
                     "frozen_bitwise_unchanged": run["frozen_bitwise_unchanged"],
@@ -368,7 +369,9 @@ def finish(out, path):
                       f"{r['target']:.3f} | " + " ".join(
                           f"{k.rsplit('_', 1)[1]}:{r[k]:.3f}" for k in r
                           if k.startswith("newcomer_score_at_")) +
-                      f" | team {r['team_score_at_end']:.3f} | chose {r['search_chose']}")
+                      f" | reached at {r['episodes_to_target']} | team "
+                      f"{r['team_score_at_end']:.3f} | old agents at {size} "
+                      f"{r['old_agents_at_new_size']:.3f} | chose {r['search_chose']}")
 
 
 if __name__ == "__main__":

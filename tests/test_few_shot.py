@@ -175,20 +175,28 @@ def test_all_mean_and_random_starts(ray_session):
 
 
 def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
-    algo = config(few_shot_lr=0.02, few_shot_episodes=4, new_agent_init="all_mean").build_algo()
+    algo = config(few_shot_lr=0.02, few_shot_episodes=4, new_agent_init="all_mean") \
+        .training(selector_lr=5e-3).build_algo()
     try:
         lrn = algo.learner_group._learner
 
         def lrs(mid):
-            return {n: lrn._named_optimizers[f"{mid}_{n}"].param_groups[0]["lr"]
-                    for n in ("policy", "critic")}
+            """{network: {"embedding" / "selector": lr}}."""
+            out = {}
+            for net in ("policy", "critic"):
+                opt = lrn._named_optimizers[f"{mid}_{net}"]
+                kind = {id(p): n.split("_")[-1] for n, p in lrn.module[mid].named_parameters()}
+                out[net] = {kind[id(g["params"][0])]: g["lr"] for g in opt.param_groups}
+            return out
 
+        normal = {"embedding": 1e-3, "selector": 5e-3}
         algo.add_agents("green")
-        assert lrs("green_1") == {"policy": 0.02, "critic": 0.02}
-        assert lrs("green_0") == {"policy": 1e-3, "critic": 1e-3}
+        assert lrs("green_1") == {"policy": {"embedding": 0.02, "selector": 0.02},
+                                  "critic": {"embedding": 0.02, "selector": 0.02}}
+        assert lrs("green_0") == {"policy": normal, "critic": normal}
         while algo.dynamic_agents.phase == "few_shot":
             algo.train()
-        assert lrs("green_1") == {"policy": 1e-3, "critic": 1e-3}
+        assert lrs("green_1") == {"policy": normal, "critic": normal}
     finally:
         algo.stop()
 
@@ -222,6 +230,8 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
     ({"few_shot_lr": 0}, r"few_shot_lr=0 is not allowed"),
     ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
     ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
+    ({"few_shot_actor_loss": "mine"}, r"few_shot_actor_loss='mine' is not allowed; "
+                                      r"allowed: \['own', 'all'\]"),
     ({"new_agent_init": "mean"}, r"new_agent_init='mean' is not allowed; allowed: "
                                  r"\['search', 'all_mean', 'random', 'team_mean'\]"),
 ])
@@ -311,3 +321,9 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
     # Measured: start -0.20, end 0.60, the old red agent 0.69 on the same measure.
     assert end > start + 0.3, (start, end, old_level)
     assert end > 0.5, (start, end, old_level)
+
+
+def test_bad_selector_lr():
+    with pytest.raises(ValueError,
+                       match=r"selector_lr=0 is not allowed; it must be > 0 \(or None\)"):
+        config().training(selector_lr=0).validate()

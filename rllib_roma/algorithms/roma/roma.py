@@ -60,7 +60,9 @@ ROMA_DEFAULTS = dict(
     use_id_embedding=True, ensemble_heads=True,
     # MATD3 (paper VI.B).
     replay_capacity=1_000_000, env_steps_per_cycle=100, critic_updates_per_cycle=4,
-    policy_delay=2, tau=0.01, actor_lr=1e-3, critic_lr=1e-3, gumbel_temperature=1.0,
+    policy_delay=2, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
+    selector_lr=None,              # agents' selector logits (None: actor_lr / critic_lr)
+    gumbel_temperature=1.0,
     policy_regularization=1e-3, reward_mode="own",
     num_steps_sampled_before_learning_starts=2500,          # replay rows (joint env steps)
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
@@ -301,10 +303,13 @@ class RoMAConfig(AlgorithmConfig):
             if not isinstance(v, (int, float)) or not lo <= v <= hi or (name == "tau" and v == 0):
                 raise ValueError(f"{name}={v!r} is not allowed; it must be in "
                                  f"{'(' if name == 'tau' else '['}{lo}, {hi}]")
-        for name in ("actor_lr", "critic_lr", "gumbel_temperature"):
+        for name in ("actor_lr", "critic_lr", "gumbel_temperature", "selector_lr"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or v <= 0:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be > 0")
+            if name == "selector_lr" and v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be > 0"
+                                 + (" (or None)" if name == "selector_lr" else ""))
         if self.reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.reward_mode!r} is not allowed; allowed: "
                              f"{list(REWARD_MODES)}")

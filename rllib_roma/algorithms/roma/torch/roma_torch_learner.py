@@ -58,16 +58,27 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             if not params:
                 continue
             lr = self._network_lr(name, config)
-            # Agent modules get no RLlib lr schedule: `after_gradient_based_update` would
-            # reset their lr every update (`core/learner/learner.py:1463`), and a few-shot
-            # phase sets its own (`set_trainable_agents`).
+            if module_id == SHARED_MODULE_ID:
+                self.register_optimizer(module_id=module_id, optimizer_name=name,
+                                        optimizer=torch.optim.Adam(params, lr=lr),
+                                        params=params, lr_or_lr_schedule=lr)
+                continue
+            # Agent modules: selectors may learn faster (`selector_lr`); each group keeps
+            # its rate as "base_lr". No RLlib lr schedule: `after_gradient_based_update`
+            # would reset the rate every update (`core/learner/learner.py:1463`), and a
+            # few-shot phase sets its own (`set_trainable_agents`).
+            selectors = [p for n, p in module.named_parameters()
+                         if n.endswith("_selector") and any(p is q for q in params)]
+            others = [p for p in params if not any(p is q for q in selectors)]
+            sel_lr = config.selector_lr if config.selector_lr is not None else lr
+            param_groups = [{"params": ps, "lr": r, "base_lr": r}
+                            for ps, r in ((others, lr), (selectors, sel_lr)) if ps]
             self.register_optimizer(module_id=module_id, optimizer_name=name,
-                                    optimizer=torch.optim.Adam(params, lr=lr), params=params,
-                                    lr_or_lr_schedule=lr if module_id == SHARED_MODULE_ID
-                                    else None)
+                                    optimizer=torch.optim.Adam(param_groups), params=params)
 
     @staticmethod
     def _network_lr(network: str, config) -> float:
+        """The base rate of a network's optimizer (`selector_lr` may raise selectors')."""
         return config.actor_lr if network == "policy" else config.critic_lr
 
     def _optimizer_params(self, module_id, network: str | None = None):
@@ -102,12 +113,12 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 p.requires_grad_(train)
             if module_id == SHARED_MODULE_ID:
                 continue
+            few_shot_rate = lr is not None and allowed is not None and train
             for network in NETWORKS:
                 name = f"{module_id}_{network}"
                 if name in self._named_optimizers:
-                    rate = lr if (lr is not None and allowed is not None and train) \
-                        else self._network_lr(network, self.config)
-                    self._set_optimizer_lr(self._named_optimizers[name], rate)
+                    for group in self._named_optimizers[name].param_groups:
+                        group["lr"] = lr if few_shot_rate else group["base_lr"]
 
     def frozen_module_ids(self) -> list[str]:
         """Modules none of whose parameters may train now."""
