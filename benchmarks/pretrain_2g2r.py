@@ -1,6 +1,6 @@
 """Stage 1 of the adaptation benchmark: train Finding Home 2g2r models, one per seed.
 
-    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 1500
+    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000
 
 Same settings as the fixed-team benchmark (`learn_fixed_team.py`: RoMAConfig defaults, 4
 envs per runner). Saves each seed's learner module weights (numpy state of every module,
@@ -29,17 +29,19 @@ PRETRAINED = RESULTS / ".pretrained"
 FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
 
 
-def weights_path(seed: int) -> Path:
-    return PRETRAINED / f"2g2r_seed{seed}.pkl"
+def weights_path(seed: int, tag: str = "") -> Path:
+    return PRETRAINED / f"2g2r{tag}_seed{seed}.pkl"
 
 
-def pretrain(seed: int, episodes: int, num_envs: int = 4) -> dict:
+def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
+             tag: str = "") -> dict:
     from rllib_roma import RoMAConfig
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
     algo = (RoMAConfig().environment("finding_home", env_config=FH_2G2R)
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .training(selector_lr=selector_lr)
             .debugging(seed=seed)).build_algo()
     t0, done = time.perf_counter(), 0
     while done < episodes:
@@ -52,7 +54,7 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4) -> dict:
     score = normalized_score("finding_home", "2g2r", ev["team_return"]["green"])
     state = algo.learner_group.get_state(components="learner/rl_module")
     PRETRAINED.mkdir(parents=True, exist_ok=True)
-    weights_path(seed).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
+    weights_path(seed, tag).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
     out = {"episodes": done, "train_seconds": round(time.perf_counter() - t0, 1),
            "greedy_team_return": ev["team_return"]["green"], "normalized_score": score}
     print(f"[pretrain seed {seed}] {out}", flush=True)
@@ -63,7 +65,10 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4) -> dict:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--episodes", type=int, default=1500)
+    p.add_argument("--episodes", type=int, default=2000)
+    p.add_argument("--selector-lr", type=float, default=None,
+                   help="RoMAConfig selector_lr (default: actor_lr / critic_lr)")
+    p.add_argument("--tag", default="", help="weights file and JSON name suffix, e.g. _sel")
     args = p.parse_args(argv)
     import ray
     import torch
@@ -72,14 +77,15 @@ def main(argv=None):
 
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    path = RESULTS / "pretrain_2g2r.json"
+    path = RESULTS / f"pretrain_2g2r{args.tag}.json"
     for seed in args.seeds:
-        result = pretrain(seed, args.episodes)
+        result = pretrain(seed, args.episodes, selector_lr=args.selector_lr, tag=args.tag)
         # Read-merge-write per seed: several processes may pretrain different seeds.
         out = json.loads(path.read_text()) if path.exists() else {}
         if out.get("episodes") != args.episodes:
             out = {"seeds": {}}
-        out.update({**base_metadata(), "episodes": args.episodes})
+        out.update({**base_metadata(), "episodes": args.episodes,
+                    "selector_lr": args.selector_lr})
         out["seeds"][str(seed)] = result
         path.write_text(json.dumps(out, indent=1))
     ray.shutdown()
