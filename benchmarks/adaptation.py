@@ -46,7 +46,6 @@ import argparse
 import json
 import os
 import pickle
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -58,6 +57,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from pretrain_2g2r import FH_2G2R, weights_path  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
+from worker_process import run_worker  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SIZES = {"3g3r": 1, "4g4r": 2}           # agents that join per team
@@ -397,12 +397,7 @@ def main(argv=None):
 
     def run(job):
         method, size, seed = job
-        part = RESULTS / f".part_adapt_{method}_{size}_{seed}.json"
-        cmd = [sys.executable, __file__, "--worker", method, "--worker-seed", str(seed),
-               *(["--worker-size", size] if size else []), *common, "--out", str(part)]
-        subprocess.run(cmd, check=True)
-        result = json.loads(part.read_text())
-        part.unlink()
+        result = run_worker(__file__, "adapt", method, size, seed, common)
         key = "leave" if method == "leave" else size
         if method == "leave":
             out["runs"].setdefault("leave", {})[str(seed)] = result

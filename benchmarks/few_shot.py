@@ -32,7 +32,6 @@ import argparse
 import hashlib
 import json
 import os
-import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from adaptation import SIZES, _adapted, _join, scores  # noqa: E402
 from pretrain_2g2r import FH_2G2R, weights_path  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
+from worker_process import run_worker  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
@@ -334,12 +334,7 @@ def main(argv=None):
 
     def run(job):
         variant, size, seed = job
-        part = RESULTS / f".part_few_shot_{variant}_{size}_{seed}.json"
-        cmd = [sys.executable, __file__, "--worker", variant, "--worker-seed", str(seed),
-               *(["--worker-size", size] if size else []), *common, "--out", str(part)]
-        subprocess.run(cmd, check=True)
-        result = json.loads(part.read_text())
-        part.unlink()
+        result = run_worker(__file__, "few_shot", variant, size, seed, common)
         if variant == "old_level":
             out["old_agents"][str(seed)] = result
         else:
