@@ -284,6 +284,31 @@ def plot(out, stem="few_shot"):
     plt.close(fig)
 
 
+def pretrained_selectors(tags, seeds):
+    """Softmax selectors of the stage-1 models, per weights tag ("" = default training;
+    "_sel" = `pretrain_2g2r.py --selector-lr 0.01 --tag _sel`), and whether the old
+    agents' policy / value selectors separate by team (argmax)."""
+    import pickle
+
+    import torch
+
+    out = {}
+    for tag in tags:
+        for seed in seeds:
+            path = weights_path(seed, tag)
+            if not path.exists():
+                continue
+            w = pickle.loads(path.read_bytes())
+            sel = {a: {"policy": torch.softmax(torch.as_tensor(w[a]["policy_selector"]),
+                                               -1).tolist(),
+                       "value": torch.softmax(torch.as_tensor(w[a]["critic_selector"]),
+                                              -1).tolist()}
+                   for a in sorted(w) if a != "__shared__"}
+            out.setdefault(tag or "default", {})[str(seed)] = {
+                "selectors": sel, "separate_by_team": old_selectors_by_type(sel, ())}
+    return out
+
+
 # ---------------------------------------------------------------------------- main
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -297,6 +322,9 @@ def main(argv=None):
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "few_shot.json"))
     p.add_argument("--summarize-only", action="store_true")
+    p.add_argument("--pretrained-selectors", nargs="+", metavar="TAG",
+                   help="only write the stage-1 models' selectors for these weight tags "
+                        "('' = default) to results/selectors_pretrained.json")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--worker-size", help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -305,6 +333,13 @@ def main(argv=None):
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     if args.worker:
         return worker(args)
+    if args.pretrained_selectors is not None:
+        sel = {**base_metadata(), **pretrained_selectors(args.pretrained_selectors,
+                                                         args.seeds)}
+        (RESULTS / "selectors_pretrained.json").write_text(json.dumps(sel, indent=1))
+        return print(json.dumps({k: {s: v["separate_by_team"] for s, v in by.items()}
+                                 for k, by in sel.items() if isinstance(by, dict)
+                                 and all("separate_by_team" in v for v in by.values())}))
     path = Path(args.out)
     out = json.loads(path.read_text()) if path.exists() else {}
     if args.summarize_only:
