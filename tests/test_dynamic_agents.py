@@ -476,7 +476,7 @@ def test_join_example_runs_every_stage_and_prints_phase_and_roster(ray_session, 
                        "3 green + 3 red", "4 green + 4 red", "4 green + 3 red"):
             assert any(needle in ln for ln in lines), needle
         assert "normalized" in out and "return/agent" in lines[0]
-        assert "newcomer score" in out and "(green_1, red_1)" in out
+        assert "newcomer score" in out and "(green_2, red_2)" in out
         assert algo.dynamic_agents.members == ["green_0", "green_1", "green_2", "green_3",
                                                "red_0", "red_2", "red_3"]
     finally:

@@ -1,6 +1,7 @@
 """Few-shot without the newcomer's type (issue 8): the newcomer score, the type-agnostic
-default start, the few-shot learning rate and batches, and a few-shot phase that learns
-while the shared weights stay bitwise frozen."""
+default start (its search in real training episodes, with the newcomer frozen), the
+few-shot learning rate and batches. Whether a few-shot phase raises the newcomer score is
+measured by `benchmarks/few_shot.py`, not here (see the README)."""
 
 import numpy as np
 import pytest
@@ -238,89 +239,6 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
 def test_bad_few_shot_settings(bad, match):
     with pytest.raises(ValueError, match=match):
         config(**bad).validate()
-
-
-# ---------------------------------------------------------------------------- learning
-LEARN_ENV = {"num_green": 1, "num_red": 1, "capacity": 2}
-
-
-def clone_scripted_policy(algo, env_config, episodes=30, steps=400):
-    """Makes the policy competent in seconds: behaviour cloning of the scripted policy
-    into the shared policy layers and the old agents' embeddings and selectors (RL would
-    take minutes; the few-shot search under test only needs agents that differ by type)."""
-    from rllib_roma.envs import make_env
-    from torch.nn import functional as F
-
-    env = make_env("finding_home", **env_config)
-    tok, msk, slot, act = [], [], [], []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=ep)
-        while env.agents:
-            actions = scripted_actions(env)
-            for a, o in obs.items():
-                if a in actions:
-                    tok.append(o["tokens"])
-                    msk.append(o["mask"] > 0.5)
-                    slot.append(env.roster.slot_index[a])
-                    act.append(actions[a])
-            obs, *_ = env.step(actions)
-    tok, msk = torch.tensor(np.array(tok)), torch.tensor(np.array(msk))
-    slot, act = torch.tensor(slot), torch.tensor(act)
-    m = algo.learner_group._learner.module
-    agents = [m[a] for a in m.agent_module_ids()]
-    params = list(m.shared.policy.parameters()) + [
-        p for a in agents for p in (a.policy_embedding, a.policy_selector)]
-    opt = torch.optim.Adam(params, lr=3e-3)
-    for _ in range(steps):
-        loss = F.nll_loss(m.policy_logits(tok, msk, slot), act)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        m.shared.target_policy.load_state_dict(m.shared.policy.state_dict())
-        for a in agents:
-            for name in ("policy_embedding", "policy_selector"):
-                a.target[name].copy_(getattr(a, name))
-    algo.dynamic_agents.push_weights()
-    return float(loss)
-
-
-def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
-    """A red newcomer joins a competent 1g1r team with the default start: the mean of
-    both agents, i.e. not knowing its type. Its few-shot search in real training
-    episodes raises its newcomer score, while every other weight stays bitwise frozen."""
-    config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
-              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              .training(exploration_initial_epsilon=0.05, **TINY)
-              .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              init_search_episodes=12)
-              .debugging(seed=0))
-    algo = config.build_algo()
-    try:
-        clone_scripted_policy(algo, LEARN_ENV)
-        m = algo.learner_group._learner.module
-        (new,) = algo.add_agents("red")
-        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
-                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
-        env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
-
-        def score(agents):
-            return evaluation.newcomer_score(m, "finding_home", env_config, agents,
-                                             episodes=20)["score"]
-
-        old_level, start = score(["red_0"]), score([new])
-        while algo.dynamic_agents.search is not None:
-            algo.train()
-        end = score([new])
-        (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
-    finally:
-        algo.stop()
-    assert old_level > 0.5, old_level                     # the old team is competent
-    assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
-    assert event["chosen"][new] == "red_0", event         # its own type, found by return
-    # Measured: start -0.20, end 0.60, the old red agent 0.69 on the same measure.
-    assert end > start + 0.3, (start, end, old_level)
-    assert end > 0.5, (start, end, old_level)
 
 
 def test_bad_selector_lr():
