@@ -365,6 +365,7 @@ def main(argv=None):
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # Ray on 127.0.0.1
     if args.worker:
         return worker(args)
     if args.summarize_only:

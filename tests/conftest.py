@@ -7,6 +7,8 @@ import warnings
 import pytest
 
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+# Ray binds every node to 127.0.0.1 instead of the outward interface (DEVELOPERS.md).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 
