@@ -59,6 +59,7 @@ def main(argv=None):
                         help="the default 'search' start: episodes per option")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")   # Ray on 127.0.0.1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
