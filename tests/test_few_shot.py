@@ -155,6 +155,21 @@ def test_default_start_never_reads_the_team(ray_session):
         assert torch.equal(starts["green"][n], starts["red"][n]), n
 
 
+def test_a_newcomer_trains_as_soon_as_its_search_has_chosen(ray_session):
+    algo = config(init_search_episodes=4).build_algo()
+    try:
+        algo.add_agents("green")
+        algo.add_agents("red")
+        lrn, dyn = algo.learner_group._learner, algo.dynamic_agents
+        while dyn.search is not None and dyn.search.current[0] == "green_1":
+            assert sorted(set(lrn.module.keys()) - set(lrn.frozen_module_ids())) == []
+            algo.train()
+        assert "green_1" in dyn.search.chosen and dyn.search.current[0] == "red_1"
+        assert sorted(set(lrn.module.keys()) - set(lrn.frozen_module_ids())) == ["green_1"]
+    finally:
+        algo.stop()
+
+
 def test_all_mean_and_random_starts(ray_session):
     algo = config(new_agent_init="all_mean").build_algo()
     try:

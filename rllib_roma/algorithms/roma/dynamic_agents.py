@@ -191,7 +191,8 @@ class DynamicAgents:
                           a: {o: (float(np.mean(r)) if r else None) for o, r in by.items()}
                           for a, by in self.search.returns.items()})
             self.search = None
-            self._apply_freeze()
+        if applies:
+            self._apply_freeze()          # an agent that has chosen trains from now on
 
     def nothing_trains(self) -> bool:
         """A few-shot phase in which every learning agent is still in its start search:
