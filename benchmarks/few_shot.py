@@ -9,7 +9,8 @@ newcomers. The shared weights and the old agents stay bitwise frozen for the who
 ID embeddings and selectors train. A variant (``--variants``) is a start and a set of
 few-shot settings, see `VARIANTS`.
 
-Measure: the **newcomer score** (`rllib_roma.evaluation.newcomer_score`, 40 fixed seeds):
+Measure: the **newcomer score** (`rllib_roma.evaluation.newcomer_score`, 40 fixed seeds
+during the run, 200 at its end and for the levels, ``--final-eval-episodes``):
 the old agents play their greedy policy, the newcomers switch between their module,
 random actions and the scripted policy; (R − R_rand) / (R_scripted − R_rand). The same
 measure on two old agents (green_0, red_0) of the 2g2r model, before the join, is the
@@ -117,18 +118,21 @@ def few_shot_run(variant, size, seed, args):
     while True:
         done = algo.dynamic_agents.episodes - start
         if done >= next_eval:
-            point = {"episodes": done, **scores(algo, size, newcomers, args.eval_episodes),
+            last = done >= args.episodes
+            n_eval = args.final_eval_episodes if last else args.eval_episodes
+            point = {"episodes": done, **scores(algo, size, newcomers, n_eval),
+                     "eval_episodes": n_eval,
                      "seconds": round(time.perf_counter() - t0, 1)}
             curve.append(point)
             print(f"[{variant} {size} seed {seed}] episodes {done:5d} newcomer score "
                   f"{point['newcomer_score']:6.3f} team score {point['team_score']:6.3f}",
                   flush=True)
             next_eval += args.eval_every
-            if done >= args.episodes:
+            if last:
                 break
         algo.train()
     events = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
-    old_at_new_size = scores(algo, size, OLD_PAIR, args.eval_episodes)
+    old_at_new_size = scores(algo, size, OLD_PAIR, args.final_eval_episodes)
     out = {"curve": curve, "newcomers": newcomers, "selectors": selectors(algo),
            "search": ({"chosen": events[0]["chosen"], "returns": events[0]["returns"],
                        "episode": events[0]["episode"] - start} if events else None),
@@ -148,7 +152,7 @@ def worker(args):
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     if args.worker == "old_level":
-        out = old_agent_level(args.worker_seed, args.eval_episodes)
+        out = old_agent_level(args.worker_seed, args.final_eval_episodes)
     else:
         out = few_shot_run(args.worker, args.worker_size, args.worker_seed, args)
     Path(args.out).write_text(json.dumps(out))
@@ -318,6 +322,9 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=1000, help="few-shot budget")
     p.add_argument("--eval-every", type=int, default=125)
     p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--final-eval-episodes", type=int, default=200,
+                   help="episodes of the final evaluation, the old agents at the new size "
+                        "and the old-agent level (the numbers the target is judged on)")
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "few_shot.json"))
@@ -348,11 +355,16 @@ def main(argv=None):
     if missing:
         raise SystemExit(f"no 2g2r model for seeds {missing}; run `python benchmarks/"
                          f"pretrain_2g2r.py --seeds {' '.join(map(str, missing))}`")
-    if out and out.get("settings", {}).get("episodes") not in (None, args.episodes):
-        raise SystemExit(f"{path} holds runs with another budget; use another --out")
+    for key, value in (("episodes", args.episodes),
+                       ("final_eval_episodes", args.final_eval_episodes)):
+        if out and out.get("settings", {}).get(key) != value:
+            raise SystemExit(f"{path} holds runs with another {key} "
+                             f"({out.get('settings', {}).get(key)}); use another --out")
     out.update({**base_metadata(),
                 "settings": {"episodes": args.episodes, "eval_every": args.eval_every,
-                             "eval_episodes": args.eval_episodes, "num_envs": args.num_envs,
+                             "eval_episodes": args.eval_episodes,
+                             "final_eval_episodes": args.final_eval_episodes,
+                             "num_envs": args.num_envs,
                              "variants": {v: VARIANTS[v] for v in VARIANTS},
                              "pretrain": FH_2G2R}})
     out.setdefault("old_agents", {})
@@ -362,6 +374,7 @@ def main(argv=None):
              if str(s) not in out["runs"].get(size, {}).get(v, {})]
     common = [str(x) for x in ("--episodes", args.episodes, "--eval-every", args.eval_every,
                                "--eval-episodes", args.eval_episodes,
+                               "--final-eval-episodes", args.final_eval_episodes,
                                "--num-envs", args.num_envs)]
 
     def save():

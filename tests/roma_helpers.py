@@ -71,3 +71,62 @@ def tune_two_iterations(trainable, config, storage_path):
         run_config=tune.RunConfig(stop={"training_iteration": 2},
                                   storage_path=str(storage_path), verbose=0),
     ).fit()
+
+
+#: A net just large enough for behaviour cloning of the scripted Finding Home policy to
+#: separate the two types (with ``TINY``'s 4-dim embeddings it stalls at ~0.9 accuracy in
+#: some seeds; with these it reached newcomer-measure levels 0.7–1.0 in 5 of 5 seeds).
+CLONABLE = dict(hidden_dim=16, embedding_dim=8, num_heads=2, policy_feature_dim=16,
+                value_feature_dim=8, block_hidden_dim=16)
+
+
+def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr=1e-2):
+    """Makes the old agents competent in seconds (RL would take minutes): behaviour cloning
+    of the scripted Finding Home policy into the shared policy layers and the agents'
+    policy embeddings and selectors. Round 1 clones the scripted agents' states; later
+    rounds add states the module itself visits (half its own greedy actions), labelled by
+    the scripted policy (DAgger), so the clone does not drift off its data. Copies the
+    result into the target networks and pushes it to the env runners."""
+    from rllib_roma.envs import make_env
+    from rllib_roma.envs.policies import scripted_actions
+    from torch.nn import functional as F
+
+    from rllib_roma.evaluation import greedy_actions
+
+    env = make_env("finding_home", **env_config)
+    m = algo.learner_group._learner.module
+    agents = [m[a] for a in m.agent_module_ids()]
+    params = list(m.shared.policy.parameters()) + [
+        p for a in agents for p in (a.policy_embedding, a.policy_selector)]
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng(0)
+    tok, msk, slot, act = [], [], [], []
+    for r in range(rounds):
+        own_share = 0.0 if r == 0 else 0.5
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=1000 * r + ep)
+            while env.agents:
+                scripted = scripted_actions(env)
+                acting = {a: obs[a] for a in obs if a in scripted}
+                own = greedy_actions(m, acting) if own_share else {}
+                for a, o in acting.items():
+                    tok.append(o["tokens"])
+                    msk.append(o["mask"] > 0.5)
+                    slot.append(env.roster.slot_index[a])
+                    act.append(scripted[a])
+                obs, *_ = env.step({a: own[a] if rng.random() < own_share else scripted[a]
+                                    for a in acting})
+        x_tok, x_msk = torch.tensor(np.array(tok)), torch.tensor(np.array(msk))
+        x_slot, y = torch.tensor(slot), torch.tensor(act)
+        for _ in range(steps):
+            loss = F.nll_loss(m.policy_logits(x_tok, x_msk, x_slot), y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        m.shared.target_policy.load_state_dict(m.shared.policy.state_dict())
+        for a in agents:
+            for name in ("policy_embedding", "policy_selector"):
+                a.target[name].copy_(getattr(a, name))
+    algo.dynamic_agents.push_weights()
+    return loss.item()

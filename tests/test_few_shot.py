@@ -1,13 +1,14 @@
 """Few-shot without the newcomer's type (issue 8): the newcomer score, the type-agnostic
 default start (its search in real training episodes, with the newcomer frozen), the
-few-shot learning rate and batches. Whether a few-shot phase raises the newcomer score is
-measured by `benchmarks/few_shot.py`, not here (see the README)."""
+few-shot learning rate and batches, and a short few-shot phase that raises a newcomer's
+score with the shared weights bitwise frozen (on a behaviour-cloned team; the RL-trained
+models and the paper's sizes are measured by `benchmarks/few_shot.py`)."""
 
 import numpy as np
 import pytest
 import torch
 from rllib_roma.envs.policies import scripted_actions
-from roma_helpers import TINY
+from roma_helpers import CLONABLE, TINY, clone_scripted_policy
 
 import rllib_roma.evaluation as evaluation
 from rllib_roma import RoMAConfig
@@ -260,3 +261,50 @@ def test_bad_selector_lr():
     with pytest.raises(ValueError,
                        match=r"selector_lr=0 is not allowed; it must be > 0 \(or None\)"):
         config().training(selector_lr=0).validate()
+
+
+# ---------------------------------------------------------------------------- learning
+LEARN_ENV = {"num_green": 2, "num_red": 1, "capacity": 2}
+
+
+def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
+    """A red newcomer joins a competent 2g1r team (behaviour-cloned, see
+    `clone_scripted_policy`) with the default start, the mean of all three agents: it
+    does not know its type, and that mean leans green. Its few-shot phase (the search in
+    real training episodes, then a few updates of its own parameters) raises its newcomer
+    score, while every other weight stays bitwise frozen."""
+    config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
+              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+              .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
+                        num_steps_sampled_before_learning_starts=500, **CLONABLE)
+              .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
+                              init_search_episodes=12)
+              .debugging(seed=0))
+    algo = config.build_algo()
+    try:
+        clone_scripted_policy(algo, LEARN_ENV)
+        m = algo.learner_group._learner.module
+        (new,) = algo.add_agents("red")
+        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
+                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
+        env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
+
+        def score():
+            return evaluation.newcomer_score(m, "finding_home", env_config, [new],
+                                             episodes=20)["score"]
+
+        start = score()
+        while algo.dynamic_agents.search is not None:
+            algo.train()
+        (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
+        chosen = own_parameters(m, new)
+        for _ in range(3):                                  # its own updates begin
+            algo.train()
+        end = score()
+    finally:
+        algo.stop()
+    assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
+    assert any(not torch.equal(p, chosen[n]) for n, p in own_parameters(m, new).items())
+    assert event["chosen"][new] == "red_0", event         # its own type, found by return
+    assert end > start + 0.3, (start, end)
+    assert end > 0.6, (start, end)
