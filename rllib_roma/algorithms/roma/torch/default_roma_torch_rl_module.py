@@ -297,7 +297,18 @@ class RoMAMultiRLModule(MultiRLModule):
 
     def critic_values(self, twin, x, present, agent_slot, tab, target=False):
         critic = (self.shared.target_critics if target else self.shared.critics)[twin]
-        z = critic.features(x, _never_empty(present))
+        return self._values(critic, twin, critic.features(x, _never_empty(present)),
+                            agent_slot, tab)
+
+    def critic_own_values(self, twin, x_own, x_rest, present, agent_slot, tab):
+        """Q_i of every agent i when i alone has input ``x_own`` and the others keep
+        ``x_rest`` (the actor loss; `CriticNet.own_features`): (B, A)."""
+        critic = self.shared.critics[twin]
+        z = critic.own_features(x_own, x_rest, _never_empty(present))
+        return self._values(critic, twin, z, agent_slot, tab)
+
+    def _values(self, critic, twin, z, agent_slot, tab):
+        """``critic``'s value heads on value features z (B, A, f): (B, A)."""
         B, A, _ = z.shape
         z = z.reshape(B * A, -1)
         if self.cfg["ensemble_heads"]:

@@ -80,11 +80,29 @@ class TokenEncoder(nn.Module):
             h = torch.cat([h, token_embeddings], dim=-1)
         h = F.relu(self.merge(h))
         rows = torch.arange(h.shape[0], device=h.device)
-        own = h[rows, self_index].unsqueeze(1)                         # (N, 1, h)
+        own = h[rows, self_index]                                      # (N, h)
         # One attention layer read at the observer's own token: computing only that query
         # row is exactly the self-attention output there, at O(T) instead of O(T²).
-        attended, _ = self.attention(own, h, h, key_padding_mask=~mask, need_weights=False)
-        return self.out((own + attended).squeeze(1))
+        return self.out(own + single_query_attention(self.attention, own, h, mask))
+
+
+def single_query_attention(attention: nn.MultiheadAttention, query, tokens, mask):
+    """``attention(query, tokens, tokens)`` for one query per row, with its own weights:
+    query (N, h), tokens (N, T, h), mask (N, T) bool (True = attend) → (N, h).
+
+    Written out because ``nn.MultiheadAttention`` packs keys and values into one
+    (2, T, N, h) tensor and copies it back (measured: ~15 % of an 8g8r update in
+    zero-fills and copies); the result is the same (`tests/test_loss_exactness.py`).
+    """
+    N, T, h = tokens.shape
+    H = attention.num_heads
+    w_q, w_kv = attention.in_proj_weight.split([h, 2 * h])
+    b_q, b_kv = attention.in_proj_bias.split([h, 2 * h])
+    q = F.linear(query, w_q, b_q).reshape(N, 1, H, h // H) * (h // H) ** -0.5
+    k, v = F.linear(tokens, w_kv, b_kv).reshape(N, T, 2, H, h // H).unbind(2)
+    scores = (q * k).sum(-1).masked_fill(~mask.unsqueeze(-1), float("-inf"))  # (N, T, H)
+    weights = torch.softmax(scores, dim=1).unsqueeze(-1)
+    return attention.out_proj((weights * v).sum(1).reshape(N, h))
 
 
 class CandidateBlocks(nn.Module):
@@ -164,3 +182,34 @@ class CriticNet(nn.Module):
         value features z (B, A, value_feature_dim)."""
         attended, _ = self.attention(x, x, x, key_padding_mask=~present, need_weights=False)
         return self.out(x + attended)
+
+    def own_features(self, x_own, x_rest, present):
+        """z_i of every agent i when agent i alone has input ``x_own[:, i]`` and every
+        other agent j keeps ``x_rest[:, j]`` (the actor loss: i acts with its policy, the
+        others as replayed). Equal to ``features`` on A such inputs, one per agent, keeping
+        row i of the i-th, at O(A²) per sample instead of O(A³): the attention scores are
+        q_i·k_j with k_j from ``x_rest`` off the diagonal and from ``x_own`` on it, and the
+        same for the values. Uses ``self.attention``'s own weights. (B, A, h) ×2 → (B, A, f).
+        """
+        att = self.attention
+        B, A, h = x_own.shape
+        H = att.num_heads
+        w_q, w_k, w_v = att.in_proj_weight.chunk(3)
+        b_q, b_k, b_v = att.in_proj_bias.chunk(3)
+
+        def heads(t):                                              # (B, A, h) → (B, H, A, h/H)
+            return t.reshape(B, A, H, h // H).transpose(1, 2)
+
+        q = heads(F.linear(x_own, w_q, b_q)) * (h // H) ** -0.5
+        k_own, v_own = heads(F.linear(x_own, w_k, b_k)), heads(F.linear(x_own, w_v, b_v))
+        k_rest, v_rest = heads(F.linear(x_rest, w_k, b_k)), heads(F.linear(x_rest, w_v, b_v))
+        scores = q @ k_rest.transpose(-1, -2)                      # (B, H, A, A)
+        diagonal = (q * k_own).sum(-1)                             # (B, H, A)
+        eye = torch.eye(A, dtype=torch.bool, device=x_own.device)
+        scores = torch.where(eye, diagonal.unsqueeze(-1), scores)
+        scores = scores.masked_fill(~present[:, None, None, :], float("-inf"))
+        weights = torch.softmax(scores, dim=-1)
+        mixed = weights @ v_rest + weights.diagonal(dim1=-2, dim2=-1).unsqueeze(-1) * (
+            v_own - v_rest)
+        attended = att.out_proj(mixed.transpose(1, 2).reshape(B, A, h))
+        return self.out(x_own + attended)

@@ -228,7 +228,6 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         the *frozen* old agents' policies toward what the frozen critic rates high.
         """
         m, cfg = self.module, self.config
-        B, A = slot.shape
         own_terms = self._few_shot_slots is not None and cfg.few_shot_actor_loss == "own"
         acting = valid & torch.isin(slot, self._few_shot_slots.to(slot.device)) \
             if own_terms else valid
@@ -242,14 +241,12 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         actions_pi = onehot.index_put(flat, a_pi)             # the others as replayed
         with torch.no_grad():
             x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
-        u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, valid, actions_pi, tab=tab)
+        # Only the acting agents' features change: u_pi is computed for them alone.
+        u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, acting, actions_pi, tab=tab)
         x_pi = m.critic_action_inputs(0, u_pi, actions_pi, slot, tab)
-        # Replica r: agent r acts with its policy, every other agent as replayed.
-        eye = torch.eye(A, dtype=torch.bool, device=tok.device)[None, :, :, None]
-        x = torch.where(eye, x_pi[:, None], x_replay[:, None]).reshape(B * A, A, -1)
-        q = m.critic_values(0, x, valid.repeat_interleave(A, dim=0),
-                            slot.repeat_interleave(A, dim=0), tab).reshape(B, A, A)
-        q_own = q.diagonal(dim1=1, dim2=2)                                    # (B, A)
+        # Q_i with agent i acting by its policy and every other agent as replayed, for all
+        # i in one pass (O(A²) per row; `CriticNet.own_features`).
+        q_own = m.critic_own_values(0, x_pi, x_replay, valid, slot, tab)       # (B, A)
         # MADDPG's regularizer on the raw network outputs (not on the mixture's log-probs,
         # which would pull every policy toward uniform).
         return -q_own[acting].mean() + cfg.policy_regularization * (raw ** 2).mean()

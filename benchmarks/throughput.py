@@ -1,0 +1,256 @@
+"""Throughput of RoMA's pieces against team size, all in one run (issue 9).
+
+    python benchmarks/throughput.py                       # 2g2r, 4g4r, 8g8r, 16g16r
+    python benchmarks/throughput.py --sizes 2 8 --repeats 3
+
+Per size (Finding Home, ``n`` green + ``n`` red, capacity max(8, n) — the env default 8 is
+what a README user gets at 2g2r), one process, one torch thread, README defaults otherwise
+(batch 1024, 4 critic updates and 2 actor updates per 100 env steps):
+
+- ``raw_env``: the env alone with random actions, env steps/s;
+- ``ppo_sampling``: RLlib PPO's env runner on the same env (stock module, one shared
+  policy, flattened observations), env steps/s;
+- ``roma_sampling``: RoMA's env runner (``num_envs_per_env_runner`` envs), env steps/s;
+- ``update_critic_ms`` / ``update_actor_ms``: one ``learner_group.update`` on a batch of
+  1024 replay rows, critic only / critic + actor + target update;
+- ``reference_critic_ms`` / ``reference_actor_ms``: the learner's floor — the same
+  modules and loss code on the same batch, with backward, gradient clipping, one Adam
+  step and the target update, and no RLlib in the loop;
+- ``full_training``: ``algo.train()`` at the paper's schedule once learning has started,
+  env steps/s.
+
+Every figure is the median of ``--repeats`` measurements. Writes
+``benchmarks/results/throughput.json`` and ``throughput.png`` (cost against the number of
+agents, log-log, with an N² line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from run_metadata import base_metadata  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def env_config(n):
+    return {"num_green": n, "num_red": n, "capacity": max(8, n)}
+
+
+def median_of(fn, repeats):
+    return float(np.median([fn() for _ in range(repeats)]))
+
+
+def raw_env(n, steps, repeats):
+    from rllib_roma import make_env
+
+    env = make_env("finding_home", **env_config(n))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def once():
+        t = time.perf_counter()
+        for _ in range(steps):
+            if not env.agents:
+                env.reset()
+            env.step({a: int(rng.integers(5)) for a in env.agents})
+        return steps / (time.perf_counter() - t)
+
+    return median_of(once, repeats)
+
+
+def runner_sampling(config, steps, repeats):
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    config.validate()
+    runner = MultiAgentEnvRunner(config=config)
+    runner.sample(num_timesteps=100)
+
+    def once():
+        t = time.perf_counter()
+        runner.sample(num_timesteps=steps)
+        return steps / (time.perf_counter() - t)
+
+    try:
+        return median_of(once, repeats)
+    finally:
+        runner.stop()
+
+
+def ppo_config(n, num_envs):
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.connectors.env_to_module import FlattenObservations
+
+    return (PPOConfig().environment("finding_home", env_config=env_config(n))
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs,
+                         env_to_module_connector=lambda env, spaces=None, device=None:
+                         FlattenObservations(multi_agent=True))
+            .multi_agent(policies={"shared"},
+                         policy_mapping_fn=lambda aid, ep, **kw: "shared"))
+
+
+def roma_config(n, num_envs):
+    from rllib_roma import RoMAConfig
+
+    return (RoMAConfig().environment("finding_home", env_config=env_config(n))
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .debugging(seed=0))
+
+
+def learner_costs(algo, repeats):
+    """ms per ``learner_group.update`` and per plain-torch reference update, critic-only
+    and with the actor, on the same batch."""
+    import torch
+    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+    from rllib_roma import SHARED_MODULE_ID
+
+    cfg, lrn = algo.config, algo.learner_group._learner
+    shared = lrn.module[SHARED_MODULE_ID]
+    rows = algo.replay.sample(cfg.train_batch_size_per_learner)
+
+    def is_actor_step():
+        return int(shared.critic_update_count.item() + 1) % cfg.policy_delay == 0
+
+    def rllib_update():
+        batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(dict(rows))},
+                                env_steps=cfg.train_batch_size_per_learner)
+        actor = is_actor_step()
+        t = time.perf_counter()
+        algo.learner_group.update(batch=batch, timesteps={})
+        return actor, (time.perf_counter() - t) * 1e3
+
+    params = [p for m in lrn.module.values() for p in m.parameters() if p.requires_grad]
+    optim = torch.optim.Adam(params, lr=1e-3)
+    tensors = {k: torch.as_tensor(v) for k, v in rows.items()}
+
+    def reference_update():
+        actor = is_actor_step()
+        t = time.perf_counter()
+        c = lrn._critic_pass(tensors)
+        loss = c["loss"]
+        if actor:
+            loss = loss + lrn._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
+                                          c["valid"], c["onehot"], c["u"].detach(), c["tab"])
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip or float("inf"))
+        optim.step()
+        shared.critic_update_count += 1
+        if actor:
+            lrn.update_targets(cfg.tau)
+        return actor, (time.perf_counter() - t) * 1e3
+
+    out = {}
+    for name, fn in (("update", rllib_update), ("reference", reference_update)):
+        fn()                                             # warm-up
+        times = {True: [], False: []}
+        while min(len(v) for v in times.values()) < repeats:
+            actor, ms = fn()
+            times[actor].append(ms)
+        out[f"{name}_critic_ms"] = float(np.median(times[False]))
+        out[f"{name}_actor_ms"] = float(np.median(times[True]))
+    return out
+
+
+def full_training(algo, repeats):
+    algo.train()                                         # warm-up
+    steps = algo.config.env_steps_per_cycle
+
+    def once():
+        t = time.perf_counter()
+        algo.train()
+        return steps / (time.perf_counter() - t)
+
+    return median_of(once, repeats)
+
+
+def measure(n, args):
+    cfg = roma_config(n, args.num_envs).training(num_steps_sampled_before_learning_starts=1024)
+    out = {"agents": 2 * n,
+           "raw_env": raw_env(n, args.steps, args.repeats),
+           "ppo_sampling": runner_sampling(ppo_config(n, args.num_envs), args.steps,
+                                           args.repeats),
+           "roma_sampling": runner_sampling(roma_config(n, args.num_envs), args.steps,
+                                            args.repeats)}
+    algo = cfg.build_algo()
+    try:
+        while len(algo.replay) < 1024:
+            algo.train()
+        out.update(learner_costs(algo, args.repeats))
+        out["full_training"] = full_training(algo, args.repeats)
+    finally:
+        algo.stop()
+    out["rllib_overhead"] = out["update_actor_ms"] / out["reference_actor_ms"]
+    print(f"{n}g{n}r: " + ", ".join(f"{k} {v:.4g}" for k, v in out.items()), flush=True)
+    return out
+
+
+def plot(out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = sorted(out["sizes"].values(), key=lambda r: r["agents"])
+    n = np.array([r["agents"] for r in rows], float)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for key, label in (("update_critic_ms", "update, critic only"),
+                       ("update_actor_ms", "update, critic + actor"),
+                       ("reference_actor_ms", "plain-torch reference, critic + actor")):
+        ax.plot(n, [r[key] for r in rows], "o-", label=label)
+    ax.plot(n, [1e3 * 100 / r["full_training"] for r in rows], "s-",
+            label="full training, per 100 env steps")
+    first = rows[0]["update_actor_ms"]
+    ax.plot(n, first * (n / n[0]) ** 2, "k--", lw=0.8, label="∝ N²")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(n, [str(int(x)) for x in n])
+    ax.set_xlabel("agents N (Finding Home, N/2 green + N/2 red)")
+    ax.set_ylabel("ms")
+    ax.set_title("RoMA cost against team size (batch 1024, 1 torch thread)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "throughput.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8, 16],
+                   help="agents per team")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--steps", type=int, default=1000, help="env steps per sampling measure")
+    p.add_argument("--num-envs", type=int, default=1,
+                   help="envs per env runner (RoMAConfig's default: 1)")
+    p.add_argument("--out", default=str(RESULTS / "throughput.json"))
+    args = p.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    import ray
+    import torch
+
+    import rllib_roma  # noqa: F401
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    path = Path(args.out)
+    out = {**base_metadata(), "settings": vars(args) | {"torch_threads": 1}, "sizes": {}}
+    for n in args.sizes:
+        out["sizes"][f"{n}g{n}r"] = measure(n, args)
+        path.write_text(json.dumps(out, indent=1))
+    plot(out)
+    ray.shutdown()
+
+
+if __name__ == "__main__":
+    main()
