@@ -132,3 +132,20 @@ def test_single_query_attention_equals_torch_multihead_attention():
                       need_weights=False)
     np.testing.assert_allclose(single_query_attention(att, query, tokens, mask).detach(),
                                expected.squeeze(1).detach(), atol=1e-6)
+
+
+def test_critic_inputs_ignore_token_columns_nobody_sees(learner_and_batch):
+    """Empty slots (up to the capacity) are dropped before the token MLP: extra columns of
+    garbage that every observer has masked out change nothing."""
+    learner, b = learner_and_batch
+    m = learner.module
+    c = learner._critic_pass(b)
+    B, A, T, F_ = c["tok"].shape
+    garbage = torch.randn(B, A, 3, F_) * 10
+    tok = torch.cat([c["tok"], garbage], dim=2)
+    msk = torch.cat([c["msk"], torch.zeros(B, A, 3, dtype=torch.bool)], dim=2)
+    token_slot = torch.cat([c["token_slot"], torch.full((B, 3), -1)], dim=1)
+    u, _ = m.critic_inputs(c["tok"], c["msk"], c["token_slot"], c["slot"], c["valid"],
+                           c["onehot"])
+    u_padded, _ = m.critic_inputs(tok, msk, token_slot, c["slot"], c["valid"], c["onehot"])
+    np.testing.assert_allclose(u_padded.detach(), u.detach(), atol=1e-6)

@@ -279,6 +279,10 @@ class RoMAMultiRLModule(MultiRLModule):
         tab = self._tables("critic", target) if tab is None else tab
         B, A = agent_slot.shape
         u = tokens.new_zeros(B, A, encoder.out[0].out_features)
+        # Token columns no observer in the batch sees (empty slots up to the capacity) are
+        # dropped: the attention masks them anyway, the token MLP would not.
+        keep = mask.flatten(0, -2).any(dim=0)
+        tokens, mask, token_slot = tokens[..., keep, :], mask[..., keep], token_slot[:, keep]
         flat = valid.nonzero(as_tuple=True)
         tok, msk = tokens[flat], mask[flat]
         ts = token_slot[flat[0]]                                           # (N, T)
