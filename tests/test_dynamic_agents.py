@@ -35,7 +35,8 @@ def snapshot(lrn):
     params = {(mid, n): t.detach().clone() for mid in lrn.module.keys()
               for n, t in lrn.module[mid].state_dict().items() if n != "critic_update_count"}
     optim = {}
-    for name, opt in lrn._named_optimizers.items():
+    for name, opt in ((f"{mid}_{n}", o) for mid in lrn.module.keys()
+                      for n, o in lrn.get_optimizers_for_module(mid)):
         for i, st in enumerate(opt.state_dict()["state"].values()):
             for k, v in st.items():
                 optim[(name, i, k)] = v.clone() if torch.is_tensor(v) else v

@@ -201,7 +201,7 @@ def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
             """{network: {"embedding" / "selector": lr}}."""
             out = {}
             for net in ("policy", "critic"):
-                opt = lrn._named_optimizers[f"{mid}_{net}"]
+                opt = lrn.get_optimizer(mid, net)
                 kind = {id(p): n.split("_")[-1] for n, p in lrn.module[mid].named_parameters()}
                 out[net] = {kind[id(g["params"][0])]: g["lr"] for g in opt.param_groups}
             return out

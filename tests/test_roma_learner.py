@@ -24,9 +24,10 @@ def algo(ray_session):
 def test_every_parameter_is_in_exactly_one_optimizer(algo):
     learner = algo.learner_group._learner
     seen = {}
-    for refs in learner._optimizer_parameters.values():
-        for ref in refs:
-            seen[id(learner._params[ref])] = seen.get(id(learner._params[ref]), 0) + 1
+    for mid in learner.module.keys():
+        for _, optim in learner.get_optimizers_for_module(mid):
+            for p in (p for g in optim.param_groups for p in g["params"]):
+                seen[id(p)] = seen.get(id(p), 0) + 1
     trainable = [p for mid in learner.module.keys() for p in learner.module[mid].parameters()
                  if p.requires_grad]
     assert all(seen.get(id(p)) == 1 for p in trainable)
@@ -47,16 +48,16 @@ def test_each_shared_parameter_steps_once_per_update(algo):
     assert updates == 2
     total = shared.critic_update_count.item()
 
-    def steps(optim_name, params):
-        optim = learner._named_optimizers[optim_name]
+    def steps(module_id, network, params):
+        optim = learner.get_optimizer(module_id, network)
         return {int(optim.state[p]["step"]) for p in params}
 
-    assert steps(f"{SHARED_MODULE_ID}_critic", shared.critic_parameters()) == {total}
-    assert steps(f"{SHARED_MODULE_ID}_policy", list(shared.policy.parameters())) == \
+    assert steps(SHARED_MODULE_ID, "critic", shared.critic_parameters()) == {total}
+    assert steps(SHARED_MODULE_ID, "policy", list(shared.policy.parameters())) == \
         {total // 2}
     agent = learner.module["red_0"]
-    assert steps("red_0_critic", agent.own_parameters("critic")) == {total}
-    assert steps("red_0_policy", agent.own_parameters("policy")) == {total // 2}
+    assert steps("red_0", "critic", agent.own_parameters("critic")) == {total}
+    assert steps("red_0", "policy", agent.own_parameters("policy")) == {total // 2}
 
 
 def test_gradient_clipping_applies_to_the_shared_module(algo):

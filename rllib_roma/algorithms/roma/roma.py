@@ -115,6 +115,9 @@ class RoMAConfig(AlgorithmConfig):
         self.grad_clip = 0.5
         self.grad_clip_by = "global_norm"
         self.rollout_fragment_length = "auto"
+        # Several envs per runner, stepped together: one batched policy pass serves all of
+        # them (RLlib's default is 1). 4 is what the learning benchmarks measure with.
+        self.num_envs_per_env_runner = 4
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = None
         self.lr = None

@@ -25,7 +25,9 @@ not step (Adam skips parameters whose grad is None; its moments stay put).
 from __future__ import annotations
 
 import torch
+from ray.rllib.core.learner.learner import Learner
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from ray.rllib.utils.annotations import override
 from torch.nn import functional as F
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
@@ -45,6 +47,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
     _few_shot_slots: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ optimizers
+    @override(Learner)
     def configure_optimizers_for_module(self, module_id, config=None):
         """Two optimizers per module, "policy" and "critic": each parameter in exactly one."""
         config = config or self.config
@@ -83,15 +86,15 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
 
     def _optimizer_params(self, module_id, network: str | None = None):
         """(ref, param) held by ``module_id``'s optimizers (only ``network``'s if given)."""
-        for name in self._module_optimizers[module_id]:
-            # RLlib prefixes optimizer names with the module id.
-            if network is None or name == f"{module_id}_{network}":
-                for ref in self._optimizer_parameters[self._named_optimizers[name]]:
-                    yield ref, self._params[ref]
+        for name, optimizer in self.get_optimizers_for_module(module_id):
+            if network is None or name == network:
+                for group in optimizer.param_groups:
+                    for p in group["params"]:
+                        yield self.get_param_ref(p), p
 
     def trainable_parameters(self, network: str):
         """(ref, param) of every parameter of ``network`` that may move now."""
-        return [(ref, p) for module_id in self._module_optimizers
+        return [(ref, p) for module_id in self.module.keys()
                 for ref, p in self._optimizer_params(module_id, network) if p.requires_grad]
 
     # ------------------------------------------------------------------ few-shot
@@ -107,22 +110,20 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         slot_index = self.module.cfg["slot_index"]
         self._few_shot_slots = None if allowed is None else torch.tensor(
             sorted(slot_index[a] for a in allowed), dtype=torch.long)
-        for module_id in self._module_optimizers:
+        for module_id in self.module.keys():
             train = allowed is None or module_id in allowed
             for _, p in self._optimizer_params(module_id):
                 p.requires_grad_(train)
             if module_id == SHARED_MODULE_ID:
                 continue
             few_shot_rate = lr is not None and allowed is not None and train
-            for network in NETWORKS:
-                name = f"{module_id}_{network}"
-                if name in self._named_optimizers:
-                    for group in self._named_optimizers[name].param_groups:
-                        group["lr"] = lr if few_shot_rate else group["base_lr"]
+            for _, optimizer in self.get_optimizers_for_module(module_id):
+                for group in optimizer.param_groups:
+                    group["lr"] = lr if few_shot_rate else group["base_lr"]
 
     def frozen_module_ids(self) -> list[str]:
         """Modules none of whose parameters may train now."""
-        return [mid for mid in self._module_optimizers
+        return [mid for mid in self.module.keys()
                 if not any(p.requires_grad for _, p in self._optimizer_params(mid))]
 
     @torch.no_grad()
@@ -155,6 +156,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 "token_slot": token_slot, "onehot": onehot, "y": y, "u": u, "tab": tab,
                 "qs": qs, "loss": loss}
 
+    @override(Learner)
     def compute_losses(self, *, fwd_out, batch, **kwargs):
         b = batch[SHARED_MODULE_ID]
         cfg = self.config
@@ -268,9 +270,11 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         return (onehot * team_mean.unsqueeze(1)).sum(-1)
 
     # ------------------------------------------------------------------ gradients
+    @override(TorchLearner)
     def compute_gradients(self, loss_per_module, **kwargs):
-        for optim in self._optimizer_parameters:
-            optim.zero_grad(set_to_none=True)
+        for module_id in self.module.keys():
+            for _, optimizer in self.get_optimizers_for_module(module_id):
+                optimizer.zero_grad(set_to_none=True)
         grads = {}
         for network, loss in self._loss_parts.items():
             params = self.trainable_parameters(network) if loss is not None else []
@@ -282,6 +286,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         return grads
 
     # ------------------------------------------------------------------ targets
+    @override(Learner)
     def after_gradient_based_update(self, *, timesteps):
         super().after_gradient_based_update(timesteps=timesteps)
         shared = self.module.shared
