@@ -1,5 +1,5 @@
-"""Does RoMA learn with a fixed team? Finding Home 2g2r over seeds, Predator-Prey 3v1, and
-the throughput table — all measured in one run.
+"""Does RoMA learn with a fixed team? Finding Home 2g2r over seeds and Predator-Prey 3v1,
+measured in one run (throughput: `benchmarks/throughput.py`).
 
     python benchmarks/learn_fixed_team.py                       # paper budget: 30k episodes
     python benchmarks/learn_fixed_team.py --time-budget-min 60  # what fits in an hour
@@ -59,64 +59,6 @@ def env_info():
             "pettingzoo": pettingzoo.__version__, "gymnasium": gymnasium.__version__,
             "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                         "processor": platform.processor()}}
-
-
-# ---------------------------------------------------------------------------- throughput
-def throughput(num_envs: int, steps: int = 2000, train_iters: int = 30) -> dict:
-    from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.connectors.env_to_module import FlattenObservations
-    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
-
-    from rllib_roma import make_env
-
-    out = {}
-    env = make_env("finding_home", **FH_CONFIG)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    t = time.perf_counter()
-    for _ in range(steps):
-        if not env.agents:
-            env.reset()
-        env.step({a: int(rng.integers(5)) for a in env.agents})
-    out["raw_env_random_actions"] = steps / (time.perf_counter() - t)
-
-    roma_runner = MultiAgentEnvRunner(config=_validated(roma_config("finding_home", FH_CONFIG,
-                                                                     0, num_envs)))
-    roma_runner.sample(num_timesteps=200)
-    t = time.perf_counter()
-    roma_runner.sample(num_timesteps=steps)
-    out["roma_sampling_only"] = steps / (time.perf_counter() - t)
-    roma_runner.stop()
-
-    ppo = (PPOConfig().environment("finding_home", env_config=FH_CONFIG)
-           .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs,
-                        env_to_module_connector=lambda env, spaces=None, device=None:
-                        FlattenObservations(multi_agent=True))
-           .multi_agent(policies={"shared"}, policy_mapping_fn=lambda aid, ep, **kw: "shared"))
-    ppo_runner = MultiAgentEnvRunner(config=_validated(ppo))
-    ppo_runner.sample(num_timesteps=200)
-    t = time.perf_counter()
-    ppo_runner.sample(num_timesteps=steps)
-    out["ppo_sampling_only"] = steps / (time.perf_counter() - t)
-    ppo_runner.stop()
-
-    if train_iters > 0:      # full RoMA training (sampling + 4 updates per 100 steps), alone
-        algo = roma_config("finding_home", FH_CONFIG, 0, num_envs).training(
-            num_steps_sampled_before_learning_starts=1024).build_algo()
-        while len(algo.replay) < 1024:
-            algo.train()
-        t = time.perf_counter()
-        for _ in range(train_iters):
-            algo.train()
-        out["roma_full_training"] = train_iters * algo.config.env_steps_per_cycle / (
-            time.perf_counter() - t)
-        algo.stop()
-    return out
-
-
-def _validated(config):
-    config.validate()
-    return config
 
 
 # ---------------------------------------------------------------------------- training
@@ -257,8 +199,6 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--time-budget-min", type=float, default=float("inf"))
     p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
-    p.add_argument("--throughput-only", action="store_true",
-                   help="only the throughput table, written to throughput.json")
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -267,8 +207,6 @@ def main(argv=None):
     if args.worker:
         return worker(args)
     import subprocess
-
-    import ray
 
     import rllib_roma  # noqa: F401
 
@@ -282,15 +220,6 @@ def main(argv=None):
     def save():
         Path(args.out).write_text(json.dumps(out, indent=1))
 
-    print("throughput (alone, before training starts) ...", flush=True)
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    out["throughput_env_steps_per_s"] = throughput(args.num_envs)
-    ray.shutdown()
-    if args.throughput_only:
-        out["status"] = "complete"
-        Path(args.out).with_name("throughput.json").write_text(json.dumps(out, indent=1))
-        print(json.dumps(out["throughput_env_steps_per_s"], indent=1))
-        return None
     save()
     parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
     if args.pp_episodes > 0:
@@ -310,7 +239,7 @@ def main(argv=None):
     runs = list(out["finding_home"].values())
     if runs:
         out["summary"] = summarize(runs)
-        out["throughput_env_steps_per_s"]["roma_full_training_parallel_median"] = float(
+        out["train_env_steps_per_s_parallel_median"] = float(
             np.median([r["train_env_steps_per_s"] for r in runs if "train_env_steps_per_s" in r]
                       or [float("nan")]))
     if "pp" in results:
@@ -322,7 +251,7 @@ def main(argv=None):
     if runs:
         plot(out, Path(args.out).with_suffix(".png"))
     print(json.dumps({"summary": out.get("summary"),
-                      "throughput": out["throughput_env_steps_per_s"],
+                      "train_env_steps_per_s": out.get("train_env_steps_per_s_parallel_median"),
                       "predator_prey_3v1": out.get("predator_prey_3v1")}, indent=1))
 
 

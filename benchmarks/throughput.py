@@ -10,7 +10,8 @@ what a README user gets at 2g2r), one process, one torch thread, README defaults
 - ``raw_env``: the env alone with random actions, env steps/s;
 - ``ppo_sampling``: RLlib PPO's env runner on the same env (stock module, one shared
   policy, flattened observations), env steps/s;
-- ``roma_sampling``: RoMA's env runner (``num_envs_per_env_runner`` envs), env steps/s;
+- ``roma_sampling``: RoMA's env runner, env steps/s (PPO and RoMA both with
+  ``--num-envs`` envs per runner, default RoMAConfig's: 4 since v0.5, 1 before);
 - ``update_critic_ms`` / ``update_actor_ms``: one ``learner_group.update`` on a batch of
   1024 replay rows, critic only / critic + actor + target update;
 - ``reference_critic_ms`` / ``reference_actor_ms``: the learner's floor — the same
@@ -230,10 +231,14 @@ def main(argv=None):
                    help="agents per team")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--steps", type=int, default=1000, help="env steps per sampling measure")
-    p.add_argument("--num-envs", type=int, default=1,
-                   help="envs per env runner (RoMAConfig's default: 1)")
+    p.add_argument("--num-envs", type=int, default=None,
+                   help="envs per env runner, RoMA and PPO alike (default: RoMAConfig's)")
     p.add_argument("--out", default=str(RESULTS / "throughput.json"))
     args = p.parse_args(argv)
+    if args.num_envs is None:
+        from rllib_roma import RoMAConfig
+
+        args.num_envs = RoMAConfig().num_envs_per_env_runner
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     import ray
