@@ -201,6 +201,7 @@ def plot(out):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     rows = sorted(out["sizes"].values(), key=lambda r: r["agents"])
     n = np.array([r["agents"] for r in rows], float)
@@ -216,6 +217,7 @@ def plot(out):
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xticks(n, [str(int(x)) for x in n])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("agents N (Finding Home, N/2 green + N/2 red)")
     ax.set_ylabel("ms")
     ax.set_title("RoMA cost against team size (batch 1024, 1 torch thread)")
@@ -234,7 +236,10 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=None,
                    help="envs per env runner, RoMA and PPO alike (default: RoMAConfig's)")
     p.add_argument("--out", default=str(RESULTS / "throughput.json"))
+    p.add_argument("--plot-only", action="store_true", help="redraw the PNG from --out")
     args = p.parse_args(argv)
+    if args.plot_only:
+        return plot(json.loads(Path(args.out).read_text()))
     if args.num_envs is None:
         from rllib_roma import RoMAConfig
 

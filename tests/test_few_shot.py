@@ -264,14 +264,15 @@ def test_bad_selector_lr():
 
 
 # ---------------------------------------------------------------------------- learning
-LEARN_ENV = {"num_green": 2, "num_red": 1, "capacity": 2}
+LEARN_ENV = {"num_green": 3, "num_red": 1, "capacity": {"green": 3, "red": 2}}
 
 
 def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
-    """A red newcomer joins a competent 2g1r team (behaviour-cloned, see
-    `clone_scripted_policy`) with the default start, the mean of all three agents: it
-    does not know its type, and that mean leans green. Its few-shot phase (the search in
-    real training episodes, then a few updates of its own parameters) raises its newcomer
+    """A red newcomer joins a competent 3g1r team (behaviour-cloned, see
+    `clone_scripted_policy`) with the default start, the mean of all four agents: it does
+    not know its type, and that mean is mostly green (with 2g1r the mean's behaviour
+    depended on the clone: red-like in some seeds). Its few-shot phase (the search in real
+    training episodes, then a few updates of its own parameters) raises its newcomer
     score, while every other weight stays bitwise frozen."""
     config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
               .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
@@ -306,5 +307,7 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
     assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
     assert any(not torch.equal(p, chosen[n]) for n, p in own_parameters(m, new).items())
     assert event["chosen"][new] == "red_0", event         # its own type, found by return
+    # Measured (seeds 0 / 1 / 2, one torch thread): starts -1.36 / -1.49 / -0.80, ends
+    # 0.96 / 1.09 / 0.93; the search chose red_0 in each.
     assert end > start + 0.3, (start, end)
     assert end > 0.6, (start, end)
