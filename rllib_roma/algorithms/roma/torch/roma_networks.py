@@ -96,13 +96,20 @@ def single_query_attention(attention: nn.MultiheadAttention, query, tokens, mask
     """
     N, T, h = tokens.shape
     H = attention.num_heads
-    w_q, w_kv = attention.in_proj_weight.split([h, 2 * h])
-    b_q, b_kv = attention.in_proj_bias.split([h, 2 * h])
-    q = F.linear(query, w_q, b_q).reshape(N, 1, H, h // H) * (h // H) ** -0.5
-    k, v = F.linear(tokens, w_kv, b_kv).reshape(N, T, 2, H, h // H).unbind(2)
+    query_proj, key_value_proj = _in_projections(attention)
+    q = query_proj(query).reshape(N, 1, H, h // H) * (h // H) ** -0.5
+    k, v = key_value_proj(tokens).reshape(N, T, 2, H, h // H).unbind(2)
     scores = (q * k).sum(-1).masked_fill(~mask.unsqueeze(-1), float("-inf"))  # (N, T, H)
     weights = torch.softmax(scores, dim=1).unsqueeze(-1)
     return attention.out_proj((weights * v).sum(1).reshape(N, h))
+
+
+def _in_projections(attention: nn.MultiheadAttention):
+    """``attention``'s query projection and its packed key-value projection (→ 2h)."""
+    h = attention.embed_dim
+    w_q, w_kv = attention.in_proj_weight.split([h, 2 * h])
+    b_q, b_kv = attention.in_proj_bias.split([h, 2 * h])
+    return (lambda x: F.linear(x, w_q, b_q)), (lambda x: F.linear(x, w_kv, b_kv))
 
 
 class CandidateBlocks(nn.Module):
@@ -194,15 +201,17 @@ class CriticNet(nn.Module):
         att = self.attention
         B, A, h = x_own.shape
         H = att.num_heads
-        w_q, w_k, w_v = att.in_proj_weight.chunk(3)
-        b_q, b_k, b_v = att.in_proj_bias.chunk(3)
+        query_proj, key_value_proj = _in_projections(att)
 
         def heads(t):                                              # (B, A, h) → (B, H, A, h/H)
             return t.reshape(B, A, H, h // H).transpose(1, 2)
 
-        q = heads(F.linear(x_own, w_q, b_q)) * (h // H) ** -0.5
-        k_own, v_own = heads(F.linear(x_own, w_k, b_k)), heads(F.linear(x_own, w_v, b_v))
-        k_rest, v_rest = heads(F.linear(x_rest, w_k, b_k)), heads(F.linear(x_rest, w_v, b_v))
+        def keys_values(x):
+            return (heads(t) for t in key_value_proj(x).chunk(2, dim=-1))
+
+        q = heads(query_proj(x_own)) * (h // H) ** -0.5
+        k_own, v_own = keys_values(x_own)
+        k_rest, v_rest = keys_values(x_rest)
         scores = q @ k_rest.transpose(-1, -2)                      # (B, H, A, A)
         diagonal = (q * k_own).sum(-1)                             # (B, H, A)
         eye = torch.eye(A, dtype=torch.bool, device=x_own.device)
