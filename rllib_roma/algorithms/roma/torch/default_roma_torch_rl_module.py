@@ -255,10 +255,7 @@ class RoMAMultiRLModule(MultiRLModule):
                              "not an entity-token observation of this env")
         net = self.shared.target_policy if target else self.shared.policy
         tab = self._tables("policy", target)
-        token_emb = None
-        if tab["embedding"] is not None:
-            token_emb = _lookup(tab["embedding"], token_slot).unsqueeze(0).expand(
-                tokens.shape[0], -1, -1)
+        token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], token_slot)
         z = net.encoder(tokens, mask, token_emb, self_index)
         if self.cfg["ensemble_heads"]:
             weights = F.softmax(tab["selector"][self_slot], dim=-1)
@@ -274,22 +271,26 @@ class RoMAMultiRLModule(MultiRLModule):
     def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, actions_onehot,
                       target=False, tab=None):
         """Per-agent features u_j of (O_j, a_j), (B, A, h), shared by both twins, and the
-        per-slot critic tables (built here unless ``tab`` is given)."""
+        per-slot critic tables (built here unless ``tab`` is given).
+
+        token_slot: the slot of each token column, (T,), or (B, T) with equal rows (a
+        `JointReplayBuffer` batch: every row has the same columns)."""
         encoder = self.shared.target_critic_encoder if target else self.shared.critic_encoder
         tab = self._tables("critic", target) if tab is None else tab
+        token_slot = _same_columns(token_slot)
         B, A = agent_slot.shape
         u = tokens.new_zeros(B, A, encoder.out[0].out_features)
         # Token columns no observer in the batch sees (empty slots up to the capacity) are
         # dropped: the attention masks them anyway, the token MLP would not.
         keep = mask.flatten(0, -2).any(dim=0)
-        tokens, mask, token_slot = tokens[..., keep, :], mask[..., keep], token_slot[:, keep]
+        tokens, mask, token_slot = tokens[..., keep, :], mask[..., keep], token_slot[keep]
         flat = valid.nonzero(as_tuple=True)
         tok, msk = tokens[flat], mask[flat]
-        ts = token_slot[flat[0]]                                           # (N, T)
         # The observer's own token is the one flagged is_self: u_j is a function of O_j
         # alone, so swapping two agents' (O, a) only matters through their ID embeddings.
         self_index = (tok[..., self.cfg["is_self_feature"]] * msk).argmax(dim=-1)
-        token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], ts)
+        token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"],
+                                                                   token_slot)
         u[flat] = encoder(tok, msk, token_emb, self_index, extra=actions_onehot[flat])
         return u, tab
 
@@ -382,6 +383,17 @@ def _lookup(table, slots):
     safe = slots.clamp_min(0)
     out = table[safe]
     return torch.where((slots >= 0).unsqueeze(-1), out, torch.zeros_like(out))
+
+
+def _same_columns(token_slot):
+    """(T,) token-column slots from (T,) or (B, T) with equal rows."""
+    if token_slot.dim() == 1:
+        return token_slot
+    if not (token_slot == token_slot[:1]).all():
+        raise ValueError("token_slot differs between batch rows; the critic needs one "
+                         "column layout per batch (as JointReplayBuffer gives): (T,) or "
+                         "(B, T) with equal rows")
+    return token_slot[0]
 
 
 def _never_empty(present):

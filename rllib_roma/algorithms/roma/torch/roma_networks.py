@@ -70,15 +70,24 @@ class TokenEncoder(nn.Module):
         self.out = mlp([hidden, out_dim], last_activation=True)
 
     def forward(self, tokens, mask, token_embeddings, self_index, extra=None):
-        """tokens (N, T, F), mask (N, T) bool, token_embeddings (N, T, d_e) or None,
-        self_index (N,), extra (N, E) or None → (N, out_dim)."""
+        """tokens (N, T, F), mask (N, T) bool, token_embeddings (T, d_e) — the same
+        columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
+        or None → (N, out_dim)."""
+        # Both concatenations of the diagram (token ⊕ extra before the token MLP, feature ⊕
+        # embedding before the merge) are computed as sums of split linear layers: the
+        # parts that are per observer (extra) or per column (embedding) are projected once
+        # instead of being copied into every token (exact; saves two (N, T, ·) copies).
+        first = self.token_mlp[0]
+        F_in = tokens.shape[-1]
+        pre = F.linear(tokens, first.weight[:, :F_in], first.bias)
         if extra is not None:
-            tokens = torch.cat([tokens, extra.unsqueeze(1).expand(-1, tokens.shape[1], -1)],
-                               dim=-1)
-        h = self.token_mlp(tokens)
+            pre = pre + F.linear(extra, first.weight[:, F_in:]).unsqueeze(1)
+        h = self.token_mlp[2:](F.relu(pre))
+        hidden = h.shape[-1]
+        merged = F.linear(h, self.merge.weight[:, :hidden], self.merge.bias)
         if token_embeddings is not None:
-            h = torch.cat([h, token_embeddings], dim=-1)
-        h = F.relu(self.merge(h))
+            merged = merged + F.linear(token_embeddings, self.merge.weight[:, hidden:])
+        h = F.relu(merged)
         rows = torch.arange(h.shape[0], device=h.device)
         own = h[rows, self_index]                                      # (N, h)
         # One attention layer read at the observer's own token: computing only that query
@@ -90,18 +99,28 @@ def single_query_attention(attention: nn.MultiheadAttention, query, tokens, mask
     """``attention(query, tokens, tokens)`` for one query per row, with its own weights:
     query (N, h), tokens (N, T, h), mask (N, T) bool (True = attend) → (N, h).
 
-    Written out because ``nn.MultiheadAttention`` packs keys and values into one
-    (2, T, N, h) tensor and copies it back (measured: ~15 % of an 8g8r update in
-    zero-fills and copies); the result is the same (`tests/test_loss_exactness.py`).
+    Keys and values are never formed. Per head j, q_j·(W_k,j t + b_k,j) =
+    (W_k,j^T q_j)·t + const, and Σ_t w_t (W_v,j t + b_v,j) = W_v,j (Σ_t w_t t) + b_v,j
+    (the weights sum to 1), so the query is mapped into token space and the tokens are
+    pooled before the value projection: two passes over the (N, T, h) tokens, no
+    (N, T, 2h) key-value tensor. Measured fwd+bwd at the 8g8r size (N = 16384, T = 18):
+    134 ms, against 447 ms for per-token keys and values and 400 ms for PyTorch's
+    scaled_dot_product_attention; the result is the same (`tests/test_loss_exactness.py`).
     """
     N, T, h = tokens.shape
     H = attention.num_heads
-    query_proj, key_value_proj = _in_projections(attention)
-    q = query_proj(query).reshape(N, 1, H, h // H) * (h // H) ** -0.5
-    k, v = key_value_proj(tokens).reshape(N, T, 2, H, h // H).unbind(2)
-    scores = (q * k).sum(-1).masked_fill(~mask.unsqueeze(-1), float("-inf"))  # (N, T, H)
-    weights = torch.softmax(scores, dim=1).unsqueeze(-1)
-    return attention.out_proj((weights * v).sum(1).reshape(N, h))
+    d = h // H
+    w_q, w_k, w_v = attention.in_proj_weight.split([h, h, h])
+    b_q, _, b_v = attention.in_proj_bias.split([h, h, h])     # b_k: constant over t
+    q = F.linear(query, w_q, b_q).reshape(N, H, d).transpose(0, 1) * d ** -0.5  # (H, N, d)
+    q_in_token_space = torch.bmm(q, w_k.reshape(H, d, h)).permute(1, 2, 0)      # (N, h, H)
+    scores = torch.bmm(tokens, q_in_token_space)                                # (N, T, H)
+    scores = scores.masked_fill(~mask.unsqueeze(-1), float("-inf"))
+    weights = torch.softmax(scores, dim=1)
+    pooled = torch.bmm(weights.transpose(1, 2), tokens).transpose(0, 1)         # (H, N, h)
+    values = torch.baddbmm(b_v.reshape(H, 1, d), pooled,
+                           w_v.reshape(H, d, h).transpose(1, 2))                # (H, N, d)
+    return attention.out_proj(values.transpose(0, 1).reshape(N, h))
 
 
 def _in_projections(attention: nn.MultiheadAttention):
