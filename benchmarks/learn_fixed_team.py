@@ -37,13 +37,16 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
 PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
+SAMPLE_WHILE_LEARNING = False          # --sample-while-learning (a remote env runner)
 
 
-def roma_config(env, env_config, seed, num_envs):
+def roma_config(env, env_config, seed, num_envs, sample_while_learning=False):
     from rllib_roma import RoMAConfig
 
     return (RoMAConfig().environment(env, env_config=env_config)
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .env_runners(num_env_runners=int(sample_while_learning),
+                         num_envs_per_env_runner=num_envs)
+            .training(sample_while_learning=sample_while_learning)
             .debugging(seed=seed))
 
 
@@ -67,7 +70,8 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, reco
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
-    algo = roma_config("finding_home", FH_CONFIG, seed, num_envs).build_algo()
+    algo = roma_config("finding_home", FH_CONFIG, seed, num_envs,
+                       SAMPLE_WHILE_LEARNING).build_algo()
     module = algo.learner_group._learner.module
     curve, reached, train_time, t0 = [], None, 0.0, time.perf_counter()
     next_eval, done_eps = 0, 0
@@ -100,7 +104,8 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, reco
 def train_predator_prey(seed, episodes, num_envs, eval_episodes, deadline=float("inf")):
     from rllib_roma.evaluation import evaluate
 
-    algo = roma_config("predator_prey", PP_CONFIG, seed, num_envs).build_algo()
+    algo = roma_config("predator_prey", PP_CONFIG, seed, num_envs,
+                       SAMPLE_WHILE_LEARNING).build_algo()
     t = time.perf_counter()
     while True:
         result = algo.train()
@@ -149,8 +154,11 @@ def worker(args):
 
     import rllib_roma  # noqa: F401
 
+    global SAMPLE_WHILE_LEARNING
+    SAMPLE_WHILE_LEARNING = args.sample_while_learning
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    ray.init(num_cpus=1 + int(args.sample_while_learning), include_dashboard=False,
+             logging_level="ERROR", log_to_driver=False)
     deadline = time.perf_counter() + 60 * args.time_budget_min
     part = {}
 
@@ -198,6 +206,8 @@ def main(argv=None):
     p.add_argument("--pp-seed", type=int, default=0)
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--time-budget-min", type=float, default=float("inf"))
+    p.add_argument("--sample-while-learning", action="store_true",
+                   help="one remote env runner samples the next cycle during the updates")
     p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -215,7 +225,9 @@ def main(argv=None):
            "args": vars(args), "status": "running",
            "settings": "RoMAConfig defaults (paper VI.B): replay 1e6, batch 1024, 4 critic "
                        "updates per 100 env steps, policy/targets every 2nd, tau 0.01, "
-                       "gamma 0.99; 4 envs per runner; greedy evaluation on 20 fixed seeds"}
+                       "gamma 0.99; 4 envs per runner; greedy evaluation on 20 fixed seeds"
+                       + ("; sample_while_learning (1 remote env runner)"
+                          if args.sample_while_learning else "")}
 
     def save():
         Path(args.out).write_text(json.dumps(out, indent=1))
@@ -227,7 +239,8 @@ def main(argv=None):
     common = ["--episodes", str(args.episodes), "--eval-every", str(args.eval_every),
               "--eval-episodes", str(args.eval_episodes), "--pp-episodes",
               str(args.pp_episodes), "--pp-seed", str(args.pp_seed), "--num-envs",
-              str(args.num_envs), "--time-budget-min", str(args.time_budget_min)]
+              str(args.num_envs), "--time-budget-min", str(args.time_budget_min)] + (
+                  ["--sample-while-learning"] if args.sample_while_learning else [])
     files = {k: Path(args.out).with_name(f".part_{k}.json") for k in parts}
     procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
                                   str(files[k])]) for k, v in parts.items()}

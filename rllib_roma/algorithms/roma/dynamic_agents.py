@@ -103,6 +103,12 @@ class DynamicAgents:
             return None
         return max(0, self.phase_ends_at - self.episodes)
 
+    def overlap_allowed(self) -> bool:
+        """Sampling may overlap learning (``sample_while_learning``) unless a few-shot
+        budget or a start search is running: those attribute each episode to the
+        weights it was played with."""
+        return self.search is None and self.remaining_few_shot_episodes() is None
+
     def module_ids(self) -> list[str]:
         return [m for m in self.algo.config.policies if m != SHARED_MODULE_ID]
 
@@ -119,6 +125,7 @@ class DynamicAgents:
                              f"of {cap} slots filled, so at most {cap - have} more fit; "
                              "raise the env's `capacity` to allow more")
         trial = copy.deepcopy(self.roster)
+        self.algo.finish_in_flight_sampling()   # those episodes belong to the old roster
         ids = []
         for _ in range(count):                 # all checks before anything changes
             aid = trial.free_slot(team)
@@ -226,6 +233,7 @@ class DynamicAgents:
         for aid in agent_ids:                  # all checks before anything changes
             trial.check_removable(aid)
             trial.members.discard(aid)
+        self.algo.finish_in_flight_sampling()
         self._on_envs(lambda env: [env.remove_agent(a, mid_episode=mid_episode)
                                    for a in agent_ids])
         self.roster = trial
@@ -240,6 +248,7 @@ class DynamicAgents:
             return
         for aid, since in sorted(self.absent_since.items()):
             if self.episodes - since >= after and aid in self.module_ids():
+                self.algo.finish_in_flight_sampling()
                 self.algo.remove_module(aid)
                 # RLlib resets the runners' ongoing episodes on `remove_module`
                 # (`algorithm.py:2716`): their open chunks never finish.

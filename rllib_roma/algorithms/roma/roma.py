@@ -2,7 +2,9 @@
 
 Training loop (paper VI.B), one `training_step` = one cycle::
 
-    sample env_steps_per_cycle (100) env steps from the env runners
+    sample env_steps_per_cycle (100) env steps from the env runners (or, with
+      sample_while_learning, collect the ones sampled during the last cycle's updates
+      and send the next request: `cycle_sampler.py`)
       → finished episodes → joint rows (every present agent side by side) → joint replay
     if replay ≥ num_steps_sampled_before_learning_starts:
       critic_updates_per_cycle (4) × learner_group.update(batch of 1024 joint rows)
@@ -22,7 +24,6 @@ from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.env_context import EnvContext
-from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
 from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 from ray.rllib.utils.metrics import (
     ENV_RUNNER_RESULTS,
@@ -34,6 +35,7 @@ from ray.rllib.utils.metrics import (
     TIMERS,
 )
 
+from rllib_roma.algorithms.roma.cycle_sampler import CycleSampler
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
     env_model_config,
@@ -65,6 +67,9 @@ ROMA_DEFAULTS = dict(
     gumbel_temperature=1.0,
     policy_regularization=1e-3, reward_mode="own",
     num_steps_sampled_before_learning_starts=2500,          # replay rows (joint env steps)
+    # Remote env runners sample the next cycle while the learner updates (weights one
+    # cycle old; needs num_env_runners >= 1; `cycle_sampler.py`).
+    sample_while_learning=False,
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
     exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
     exploration_timesteps=50_000,
@@ -319,6 +324,15 @@ class RoMAConfig(AlgorithmConfig):
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")
+        if not isinstance(self.sample_while_learning, bool):
+            raise ValueError(f"sample_while_learning={self.sample_while_learning!r} is not "
+                             "allowed; it must be True or False")
+        if self.sample_while_learning and self.num_env_runners < 1 and not self.in_evaluation:
+            raise ValueError(
+                "sample_while_learning=True needs num_env_runners >= 1 (a remote env runner "
+                f"samples while the learner updates); got num_env_runners="
+                f"{self.num_env_runners}: set .env_runners(num_env_runners=1) or "
+                "sample_while_learning=False")
         if self.train_batch_size_per_learner > self.replay_capacity:
             raise ValueError(
                 f"train_batch_size_per_learner={self.train_batch_size_per_learner} is larger "
@@ -341,6 +355,7 @@ class RoMA(Algorithm):
                                         mc["num_tokens"], mc["token_dim"],
                                         seed=self.config.seed)
         self._assembler = EpisodeAssembler()
+        self._sampler = CycleSampler(self)
         self.dynamic_agents = DynamicAgents(self)
 
     # ------------------------------------------------------------------ agents join / leave
@@ -371,6 +386,21 @@ class RoMA(Algorithm):
         self.learner_group.set_state({COMPONENT_LEARNER: {COMPONENT_RL_MODULE: weights}})
         self.dynamic_agents.push_weights()
 
+    def _ingest(self, episodes, env_runner_results) -> None:
+        """Sampled episode chunks → metrics, finished episodes → replay rows."""
+        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        finished = self._assembler.add(episodes)
+        for episode in finished:
+            self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
+        self.dynamic_agents.observe_episodes(finished)
+        self.metrics.log_value("replay_rows", len(self.replay), window=1)
+
+    def finish_in_flight_sampling(self) -> None:
+        """Collects a request sent during the last cycle (``sample_while_learning``) into
+        the replay: called before the roster or the module set changes."""
+        if self._sampler.in_flight:
+            self._ingest(*self._sampler.drain())
+
     def drop_open_episodes(self) -> None:
         """Forgets unfinished episode chunks (after RLlib reset the runners' episodes)."""
         self._assembler = EpisodeAssembler()
@@ -381,6 +411,7 @@ class RoMA(Algorithm):
         return state
 
     def set_state(self, state) -> None:
+        self._sampler.discard()                  # sampled for the run being replaced
         super().set_state(state)
         if "dynamic_agents" in state:          # same phase, budget and frozen set
             self.dynamic_agents.set_state(state["dynamic_agents"])
@@ -390,17 +421,10 @@ class RoMA(Algorithm):
         # Entries at episode 0 (and any a restored state left due): here rather than in
         # setup(), so that a checkpoint's state (set after setup) is not applied twice.
         self.dynamic_agents.apply_due_schedule()
+        overlap = cfg.sample_while_learning and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
-            episodes, env_runner_results = synchronous_parallel_sample(
-                worker_set=self.env_runner_group, max_env_steps=cfg.env_steps_per_cycle,
-                concat=True, sample_timeout_s=cfg.sample_timeout_s,
-                _uses_new_env_runners=True, _return_metrics=True)
-        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
-        finished = self._assembler.add(episodes)
-        for episode in finished:
-            self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
-        self.dynamic_agents.observe_episodes(finished)
-        self.metrics.log_value("replay_rows", len(self.replay), window=1)
+            episodes, env_runner_results = self._sampler.next_cycle(overlap)
+        self._ingest(episodes, env_runner_results)
 
         if len(self.replay) < max(cfg.num_steps_sampled_before_learning_starts, 1):
             return

@@ -1,0 +1,87 @@
+"""One cycle's env steps from the env runners, optionally sampled while the learner learns.
+
+Synchronous (default): the driver asks every env runner for its share of
+``env_steps_per_cycle`` and waits, as RLlib's `synchronous_parallel_sample` does; the
+learner idles meanwhile.
+
+``sample_while_learning=True`` (needs ``num_env_runners >= 1``): the result of the request
+sent last cycle is collected and the next request goes out at once, so the remote env
+runners sample cycle k+1 while the learner runs cycle k's updates (on a 2-core machine:
+one core each). The weight push at the end of cycle k is queued behind the running
+request (Ray runs an actor's calls in order), so cycle k+1's episodes come from weights
+one cycle older than in synchronous mode — the staleness APPO/IMPALA accept, bounded
+here to exactly one cycle (one request in flight per runner).
+
+While a few-shot budget or a start search runs, sampling is synchronous: which option
+a newcomer wore when an episode was played must be exact. Anything in flight is
+collected (`drain`) before the roster or the module set changes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+
+logger = logging.getLogger(__name__)
+
+SAMPLE_TAG = "roma_cycle_sample"
+
+
+def _sample_with_metrics(runner):
+    return runner.sample(), runner.get_metrics()
+
+
+class CycleSampler:
+    def __init__(self, algo):
+        self.algo = algo
+        self.in_flight = 0                       # requests sent and not yet collected
+
+    def next_cycle(self, overlap: bool):
+        """(episodes, env runner metrics) of one cycle; with ``overlap`` the next cycle's
+        request is in flight when this returns."""
+        group = self.algo.env_runner_group
+        if not overlap or group.num_remote_workers() == 0:
+            if self.in_flight:
+                return self.drain()              # the last overlapped cycle's episodes
+            return synchronous_parallel_sample(
+                worker_set=group, max_env_steps=self.algo.config.env_steps_per_cycle,
+                concat=True, sample_timeout_s=self.algo.config.sample_timeout_s,
+                _uses_new_env_runners=True, _return_metrics=True)
+        if not self.in_flight:
+            self._send()
+        result = self.drain()
+        self._send()
+        return result
+
+    def _send(self) -> None:
+        self.in_flight = self.algo.env_runner_group.foreach_env_runner_async(
+            _sample_with_metrics, tag=SAMPLE_TAG)
+
+    def drain(self):
+        """Waits for every request in flight: (episodes, metrics), empty if none."""
+        episodes, metrics = [], []
+        timeout = self.algo.config.sample_timeout_s
+        deadline = None if timeout is None else time.monotonic() + timeout
+        got = 0
+        while got < self.in_flight:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            ready = self.algo.env_runner_group.fetch_ready_async_reqs(
+                tags=SAMPLE_TAG, timeout_seconds=left)
+            for _, (eps, m) in ready:
+                episodes.extend(eps)
+                metrics.append(m)
+            got += len(ready)
+            if not ready and left == 0.0:
+                logger.warning("%d of %d env runner sample requests did not return within "
+                               "sample_timeout_s=%s; going on without them",
+                               self.in_flight - got, self.in_flight, timeout)
+                break
+        self.in_flight = 0
+        return episodes, metrics
+
+    def discard(self) -> None:
+        """Drops what is in flight (a restored state replaces the run that asked for it)."""
+        if self.in_flight:
+            self.drain()
