@@ -18,7 +18,13 @@ what a README user gets at 2g2r), one process, one torch thread, README defaults
   modules and loss code on the same batch, with backward, gradient clipping, one Adam
   step and the target update, and no RLlib in the loop;
 - ``full_training``: ``algo.train()`` at the paper's schedule once learning has started,
-  env steps/s.
+  env steps/s, with RoMAConfig's defaults: one remote env runner that samples the next
+  cycle while the learner updates (``sample_while_learning``; 2 cores: one each);
+- ``full_training_in_driver``: the same with ``num_env_runners=0`` (the default before
+  v0.5): the driver samples, then learns;
+- ``update_gflop``: floating-point operations of one critic + actor update (forward and
+  backward; matmul-type ops, `torch.utils.flop_counter`), to show how the work itself
+  grows with N apart from how fast it runs.
 
 Every figure is the median of ``--repeats`` measurements. Writes
 ``benchmarks/results/throughput.json`` and ``throughput.png`` (cost against the number of
@@ -99,12 +105,14 @@ def ppo_config(n, num_envs):
                          policy_mapping_fn=lambda aid, ep, **kw: "shared"))
 
 
-def roma_config(n, num_envs):
+def roma_config(n, num_envs, num_env_runners=None):
+    """RoMAConfig's defaults (``num_env_runners=None``: its default, 1)."""
     from rllib_roma import RoMAConfig
 
-    return (RoMAConfig().environment("finding_home", env_config=env_config(n))
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .debugging(seed=0))
+    cfg = RoMAConfig().environment("finding_home", env_config=env_config(n))
+    if num_env_runners is not None:
+        cfg = cfg.env_runners(num_env_runners=num_env_runners)
+    return cfg.env_runners(num_envs_per_env_runner=num_envs).debugging(seed=0)
 
 
 def learner_costs(algo, repeats):
@@ -151,7 +159,15 @@ def learner_costs(algo, repeats):
             lrn.update_targets(cfg.tau)
         return actor, (time.perf_counter() - t) * 1e3
 
-    out = {}
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as flops:
+        c = lrn._critic_pass(tensors)
+        loss = c["loss"] + lrn._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
+                                           c["valid"], c["onehot"], c["u"].detach(),
+                                           c["tab"])
+        torch.autograd.grad(loss, params, allow_unused=True)
+    out = {"update_gflop": flops.get_total_flops() / 1e9}
     for name, fn in (("update", rllib_update), ("reference", reference_update)):
         fn()                                             # warm-up
         times = {True: [], False: []}
@@ -176,21 +192,24 @@ def full_training(algo, repeats):
 
 
 def measure(n, args):
-    cfg = roma_config(n, args.num_envs).training(num_steps_sampled_before_learning_starts=1024)
     out = {"agents": 2 * n,
            "raw_env": raw_env(n, args.steps, args.repeats),
            "ppo_sampling": runner_sampling(ppo_config(n, args.num_envs), args.steps,
                                            args.repeats),
            "roma_sampling": runner_sampling(roma_config(n, args.num_envs), args.steps,
                                             args.repeats)}
-    algo = cfg.build_algo()
-    try:
-        while len(algo.replay) < 1024:
-            algo.train()
-        out.update(learner_costs(algo, args.repeats))
-        out["full_training"] = full_training(algo, args.repeats)
-    finally:
-        algo.stop()
+    for key, runners in (("full_training", None), ("full_training_in_driver", 0)):
+        algo = roma_config(n, args.num_envs, runners).training(
+            num_steps_sampled_before_learning_starts=1024).build_algo()
+        try:
+            while len(algo.replay) < 1024:
+                algo.train()
+            if runners is None:
+                algo.finish_in_flight_sampling()     # the runner idles while timing
+                out.update(learner_costs(algo, args.repeats))
+            out[key] = full_training(algo, args.repeats)
+        finally:
+            algo.stop()
     out["rllib_overhead"] = out["update_actor_ms"] / out["reference_actor_ms"]
     print(f"{n}g{n}r: " + ", ".join(f"{k} {v:.4g}" for k, v in out.items()), flush=True)
     return out
@@ -211,7 +230,10 @@ def plot(out):
                        ("reference_actor_ms", "plain-torch reference, critic + actor")):
         ax.plot(n, [r[key] for r in rows], "o-", label=label)
     ax.plot(n, [1e3 * 100 / r["full_training"] for r in rows], "s-",
-            label="full training, per 100 env steps")
+            label="full training (defaults: sampling while learning), per 100 env steps")
+    if all("full_training_in_driver" in r for r in rows):
+        ax.plot(n, [1e3 * 100 / r["full_training_in_driver"] for r in rows], "s--",
+                label="full training, num_env_runners=0, per 100 env steps")
     first = rows[0]["update_actor_ms"]
     ax.plot(n, first * (n / n[0]) ** 2, "k--", lw=0.8, label="∝ N²")
     ax.set_xscale("log")
@@ -252,7 +274,8 @@ def main(argv=None):
     import rllib_roma  # noqa: F401
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    # 2 CPUs: the remote env runner of the overlapped run takes the second one.
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     path = Path(args.out)
     out = {**base_metadata(), "settings": vars(args) | {"torch_threads": 1}, "sizes": {}}
     for n in args.sizes:

@@ -43,7 +43,7 @@ def join_config(stages: JoinStages, num_envs: int = 4, seed: int = 0):
             .environment("finding_home", env_config={"num_green": 2, "num_red": 2,
                                                      "capacity": 8,
                                                      "schedule": stages.schedule()})
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .env_runners(num_env_runners=1, num_envs_per_env_runner=num_envs)  # RoMAConfig's
             .dynamic_agents(few_shot_episodes=stages.few_shot_episodes,
                             init_search_episodes=stages.init_search_episodes,
                             adaptation_mode="few_shot_fine_tune")

@@ -101,6 +101,8 @@ def test_ablations_build_and_train(ray_session, ablation):
     ({"tau": 0.0}, "tau=0.0"),
     ({"reward_mode": "shared"}, "reward_mode='shared'"),
     ({"hidden_dim": 7, "num_heads": 2}, "divisible by num_heads"),
+    ({"sample_while_learning": True}, "sample_while_learning=True needs num_env_runners >= 1"),
+    ({"sample_while_learning": 1}, "sample_while_learning=1 is not allowed"),
 ])
 def test_bad_config_values(training, needle):
     with pytest.raises(ValueError) as err:

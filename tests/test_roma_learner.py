@@ -117,3 +117,42 @@ def test_reward_modes(algo, mode, expected):
     finally:
         object.__setattr__(learner.config, "reward_mode", old)
     torch.testing.assert_close(out, torch.tensor([expected]))
+
+
+def test_polyak_pairs_cover_every_target_and_frozen_targets_stay(algo):
+    """Targets come from RLlib's TargetNetworkAPI pairs; during a few-shot phase only the
+    learning agent's targets move, the rest stay bitwise unchanged."""
+    from ray.rllib.core.rl_module.apis import TargetNetworkAPI
+
+    learner = algo.learner_group._learner
+    m = learner.module
+    pairs = {}                                          # module id → [(online p, target t)]
+    for mid in m.keys():
+        assert isinstance(m[mid], TargetNetworkAPI)
+        pairs[mid] = [(p, t) for online, target in m[mid].get_target_network_pairs()
+                      for p, t in zip(online.parameters(), target.parameters(), strict=True)]
+        for p, t in pairs[mid]:
+            assert p.shape == t.shape and p is not t and p.requires_grad and not t.requires_grad
+        paired = {id(x) for pt in pairs[mid] for x in pt}
+        assert paired == {id(p) for p in m[mid].parameters()}, mid   # nothing left out
+    saved = {mid: [t.clone() for _, t in ps] for mid, ps in pairs.items()}
+    try:
+        with torch.no_grad():                           # targets differ from online weights
+            for ps in pairs.values():
+                for _, t in ps:
+                    t.add_(1.0)
+        before = {mid: [t.clone() for _, t in ps] for mid, ps in pairs.items()}
+        learner.set_trainable_agents(["green_1"])
+        learner.update_targets(0.5)
+        learner.set_trainable_agents(None)
+        for mid, ps in pairs.items():
+            for (p, t), t0 in zip(ps, before[mid], strict=True):
+                expected = (t0 + p) / 2 if mid == "green_1" else t0
+                assert torch.equal(t, expected) if mid != "green_1" else \
+                    torch.allclose(t, expected, atol=1e-7), mid
+    finally:
+        learner.set_trainable_agents(None)
+        with torch.no_grad():
+            for mid, ps in pairs.items():
+                for (_, t), t0 in zip(ps, saved[mid], strict=True):
+                    t.copy_(t0)

@@ -17,7 +17,7 @@ if __name__ == "__main__":
     config = (
         RoMAConfig()
         .environment("finding_home", env_config={"num_green": 2, "num_red": 2, "capacity": 8})
-        .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+        .env_runners(num_env_runners=1, num_envs_per_env_runner=4)   # samples while learning
         .training(replay_capacity=1_000_000, train_batch_size_per_learner=1024,
                   env_steps_per_cycle=100, critic_updates_per_cycle=4, policy_delay=2,
                   tau=0.01, gamma=0.99)

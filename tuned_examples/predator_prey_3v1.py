@@ -17,7 +17,7 @@ if __name__ == "__main__":
         RoMAConfig()
         .environment("predator_prey",
                      env_config={"num_predators": 3, "num_prey": 1, "num_obstacles": 2})
-        .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+        .env_runners(num_env_runners=1, num_envs_per_env_runner=4)   # samples while learning
         .training(train_batch_size_per_learner=1024, env_steps_per_cycle=100,
                   critic_updates_per_cycle=4, policy_delay=2, tau=0.01, gamma=0.99,
                   reward_mode="own")

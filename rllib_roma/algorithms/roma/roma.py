@@ -68,8 +68,8 @@ ROMA_DEFAULTS = dict(
     policy_regularization=1e-3, reward_mode="own",
     num_steps_sampled_before_learning_starts=2500,          # replay rows (joint env steps)
     # Remote env runners sample the next cycle while the learner updates (weights one
-    # cycle old; needs num_env_runners >= 1; `cycle_sampler.py`).
-    sample_while_learning=False,
+    # cycle old; `cycle_sampler.py`). None: on iff num_env_runners >= 1 (default: 1).
+    sample_while_learning=None,
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
     exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
     exploration_timesteps=50_000,
@@ -123,6 +123,9 @@ class RoMAConfig(AlgorithmConfig):
         # Several envs per runner, stepped together: one batched policy pass serves all of
         # them (RLlib's default is 1). 4 is what the learning benchmarks measure with.
         self.num_envs_per_env_runner = 4
+        # One remote env runner: it samples while the driver's learner updates
+        # (`sample_while_learning`); 0 steps envs in the driver between updates.
+        self.num_env_runners = 1
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = None
         self.lr = None
@@ -204,6 +207,13 @@ class RoMAConfig(AlgorithmConfig):
         env = env or self.make_probe_env()
         obs, _ = env.reset(seed=0)
         return [a for a in env.possible_agents if a in obs]
+
+    @property
+    def overlaps_sampling(self) -> bool:
+        """Whether sampling runs during the updates (``sample_while_learning``, resolved)."""
+        if self.sample_while_learning is None:
+            return self.num_env_runners >= 1
+        return self.sample_while_learning
 
     def get_rollout_fragment_length(self, worker_index: int = 0) -> int:
         """"auto": each `sample()` of every env runner together gives env_steps_per_cycle."""
@@ -324,9 +334,11 @@ class RoMAConfig(AlgorithmConfig):
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")
-        if not isinstance(self.sample_while_learning, bool):
+        if self.sample_while_learning is not None and not isinstance(
+                self.sample_while_learning, bool):
             raise ValueError(f"sample_while_learning={self.sample_while_learning!r} is not "
-                             "allowed; it must be True or False")
+                             "allowed; it must be None (on iff num_env_runners >= 1), True "
+                             "or False")
         if self.sample_while_learning and self.num_env_runners < 1 and not self.in_evaluation:
             raise ValueError(
                 "sample_while_learning=True needs num_env_runners >= 1 (a remote env runner "
@@ -421,7 +433,7 @@ class RoMA(Algorithm):
         # Entries at episode 0 (and any a restored state left due): here rather than in
         # setup(), so that a checkpoint's state (set after setup) is not applied twice.
         self.dynamic_agents.apply_due_schedule()
-        overlap = cfg.sample_while_learning and self.dynamic_agents.overlap_allowed()
+        overlap = cfg.overlaps_sampling and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = self._sampler.next_cycle(overlap)
         self._ingest(episodes, env_runner_results)
@@ -446,5 +458,12 @@ class RoMA(Algorithm):
         with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
             # All modules, always: the shared one has no batch of its own, and a
             # DQN-style `policies=<modules in the batch>` would never sync it.
+            # timeout_seconds=None: RLlib's default (0) sends no new weights while the
+            # previous push is not seen as done (`env/env_runner_group.py:807`, one
+            # "set_state" request in flight per runner), so a runner could act with
+            # older weights than reported (seen with `sample_while_learning`). The
+            # previous push went out a cycle ago and ran before the runner's current
+            # sample, so waiting for it costs nothing.
             self.env_runner_group.sync_weights(
-                from_worker_or_learner_group=self.learner_group, inference_only=True)
+                from_worker_or_learner_group=self.learner_group, inference_only=True,
+                timeout_seconds=None)

@@ -23,14 +23,15 @@ there are no critics and no targets.
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import torch
 from ray.rllib.core.columns import Columns
-from ray.rllib.core.rl_module.apis import InferenceOnlyAPI
+from ray.rllib.core.learner.utils import make_target_network
+from ray.rllib.core.rl_module.apis import InferenceOnlyAPI, TargetNetworkAPI
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
 from ray.rllib.core.rl_module.torch import TorchRLModule
+from ray.rllib.utils.annotations import override
 from torch import nn
 from torch.nn import functional as F
 
@@ -45,14 +46,18 @@ from rllib_roma.algorithms.roma.torch.roma_networks import (
 )
 
 
-def _frozen_copy(module: nn.Module) -> nn.Module:
-    target = copy.deepcopy(module)
-    for p in target.parameters():
-        p.requires_grad_(False)
-    return target
+class _JointTargets(TargetNetworkAPI):
+    """`TargetNetworkAPI` for modules whose targets are only evaluated jointly, by
+    `RoMAMultiRLModule` (``policy_logits(..., target=True)``, ``critic_inputs(...,
+    target=True)``): the learner takes the Polyak pairs from `get_target_network_pairs`."""
+
+    @override(TargetNetworkAPI)
+    def forward_target(self, batch, **kwargs):
+        raise ValueError("RoMA's target networks run jointly for all agents: call "
+                         "RoMAMultiRLModule.policy_logits / critic_inputs with target=True")
 
 
-class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
+class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
     """Every weight that all agents share. Never mapped to an agent."""
 
     def setup(self):
@@ -75,12 +80,22 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
             if not c["ensemble_heads"]:
                 for critic in self.critics:
                     del critic.blocks
-            self.target_policy = _frozen_copy(self.policy)
-            self.target_critic_encoder = _frozen_copy(self.critic_encoder)
-            self.target_critics = _frozen_copy(self.critics)
+            self.make_target_networks()
             # Learner bookkeeping that must survive checkpoints: policy/target updates
             # happen every `policy_delay`-th critic update.
             self.register_buffer("critic_update_count", torch.zeros((), dtype=torch.long))
+
+    @override(TargetNetworkAPI)
+    def make_target_networks(self) -> None:
+        self.target_policy = make_target_network(self.policy)
+        self.target_critic_encoder = make_target_network(self.critic_encoder)
+        self.target_critics = make_target_network(self.critics)
+
+    @override(TargetNetworkAPI)
+    def get_target_network_pairs(self):
+        return [(self.policy, self.target_policy),
+                (self.critic_encoder, self.target_critic_encoder),
+                (self.critics, self.target_critics)]
 
     def get_non_inference_attributes(self) -> list[str]:
         return ["critic_encoder", "critics", "target_policy", "target_critic_encoder",
@@ -94,7 +109,7 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI):
                          "mapped to it (use one module id per agent)")
 
 
-class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI):
+class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
     """One agent's own parameters: ID embeddings and selectors (or heads, if not ensemble)."""
 
     def setup(self):
@@ -118,12 +133,29 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI):
             self.critic_heads = nn.ModuleList(
                 [CandidateBlocks(1, c["value_feature_dim"], c["block_hidden_dim"], 1)
                  for _ in range(2)])
-        self.target = nn.ParameterDict({
-            name: nn.Parameter(p.detach().clone(), requires_grad=False)
-            for name, p in self.named_parameters() if "." not in name})
-        if not c["ensemble_heads"]:
-            self.target_policy_head = _frozen_copy(self.policy_head)
-            self.target_critic_heads = _frozen_copy(self.critic_heads)
+        self.make_target_networks()
+
+    @override(TargetNetworkAPI)
+    def make_target_networks(self) -> None:
+        # The embeddings and selectors are plain parameters of this module: their targets
+        # sit in one ParameterDict, keyed by name.
+        self.target = make_target_network(self._own_tensors())
+        if hasattr(self, "policy_head"):
+            self.target_policy_head = make_target_network(self.policy_head)
+            self.target_critic_heads = make_target_network(self.critic_heads)
+
+    def _own_tensors(self) -> nn.ParameterDict:
+        """This module's own (non-head) parameters, as a module: the same Parameter
+        objects, not copies."""
+        return nn.ParameterDict(dict(self.named_parameters(recurse=False)))
+
+    @override(TargetNetworkAPI)
+    def get_target_network_pairs(self):
+        pairs = [(self._own_tensors(), self.target)]
+        if hasattr(self, "policy_head"):
+            pairs += [(self.policy_head, self.target_policy_head),
+                      (self.critic_heads, self.target_critic_heads)]
+        return pairs
 
     def get_non_inference_attributes(self) -> list[str]:
         return ["critic_embedding", "critic_selector", "critic_heads", "target",

@@ -27,6 +27,7 @@ from __future__ import annotations
 import torch
 from ray.rllib.core.learner.learner import Learner
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from ray.rllib.core.rl_module.apis import TargetNetworkAPI
 from ray.rllib.utils.annotations import override
 from torch.nn import functional as F
 
@@ -296,24 +297,19 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
 
     @torch.no_grad()
     def update_targets(self, tau: float) -> None:
-        """Polyak: target ← (1 − τ)·target + τ·online, for shared and per-agent weights;
-        targets of frozen (few-shot) parameters stay as they are."""
-        m = self.module
-        pairs = [(m.shared.policy, m.shared.target_policy),
-                 (m.shared.critic_encoder, m.shared.target_critic_encoder),
-                 (m.shared.critics, m.shared.target_critics)]
-        for mid in m.agent_module_ids():
-            a = m[mid]
-            for name, t in a.target.items():
-                if getattr(a, name).requires_grad:
-                    t.lerp_(getattr(a, name), tau)
-            if hasattr(a, "policy_head"):
-                pairs += [(a.policy_head, a.target_policy_head),
-                          (a.critic_heads, a.target_critic_heads)]
-        for online, target in pairs:
-            for p, t in zip(online.parameters(), target.parameters(), strict=True):
-                if p.requires_grad:
-                    t.lerp_(p, tau)
+        """Polyak: target ← (1 − τ)·target + τ·online, over every module's
+        `TargetNetworkAPI.get_target_network_pairs`; targets of frozen (few-shot)
+        parameters stay as they are. (RLlib's `update_target_network` averages the whole
+        state dict, `rllib/utils/torch_utils.py:682`, which would pull a frozen
+        parameter's target toward it during a few-shot phase.)"""
+        for module_id in self.module.keys():
+            module = self.module[module_id].unwrapped()
+            if not isinstance(module, TargetNetworkAPI) or module.inference_only:
+                continue
+            for online, target in module.get_target_network_pairs():
+                for p, t in zip(online.parameters(), target.parameters(), strict=True):
+                    if p.requires_grad:
+                        t.lerp_(p, tau)
 
 
 def _detached(value):
