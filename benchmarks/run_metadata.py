@@ -44,9 +44,9 @@ def machine() -> dict:
     }
 
 
-def git_info() -> dict:
+def git_info(repo: Path = REPO) -> dict:
     def run(*args):
-        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True,
+        return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True,
                               check=True).stdout.strip()
     try:
         return {"commit": run("rev-parse", "HEAD"),
@@ -63,5 +63,14 @@ def base_metadata() -> dict:
         "versions": versions(),
         "machine": machine(),
         "git": git_info(),
+        # The package measured: another checkout when PYTHONPATH points there (baselines).
+        "rllib_roma_under_test": _package_under_test(),
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
+
+
+def _package_under_test() -> dict:
+    import rllib_roma
+
+    root = Path(rllib_roma.__file__).resolve().parents[1]
+    return {"path": str(root), **git_info(root)}

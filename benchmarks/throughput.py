@@ -205,7 +205,8 @@ def measure(n, args):
             while len(algo.replay) < 1024:
                 algo.train()
             if runners is None:
-                algo.finish_in_flight_sampling()     # the runner idles while timing
+                # The runner idles while timing (absent before v0.5: baseline runs).
+                getattr(algo, "finish_in_flight_sampling", lambda: None)()
                 out.update(learner_costs(algo, args.repeats))
             out[key] = full_training(algo, args.repeats)
         finally:
@@ -215,7 +216,9 @@ def measure(n, args):
     return out
 
 
-def plot(out):
+def plot(out, baseline=None):
+    """Cost against N; ``baseline`` (another run's JSON, e.g. v0.4): its update and full
+    training in grey for before/after."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -234,6 +237,13 @@ def plot(out):
     if all("full_training_in_driver" in r for r in rows):
         ax.plot(n, [1e3 * 100 / r["full_training_in_driver"] for r in rows], "s--",
                 label="full training, num_env_runners=0, per 100 env steps")
+    if baseline is not None:
+        base = sorted(baseline["sizes"].values(), key=lambda r: r["agents"])
+        nb = np.array([r["agents"] for r in base], float)
+        ax.plot(nb, [r["update_actor_ms"] for r in base], "o:", color="grey",
+                label="baseline: update, critic + actor")
+        ax.plot(nb, [1e3 * 100 / r["full_training"] for r in base], "s:", color="black",
+                label="baseline: full training, per 100 env steps")
     first = rows[0]["update_actor_ms"]
     ax.plot(n, first * (n / n[0]) ** 2, "k--", lw=0.8, label="∝ N²")
     ax.set_xscale("log")
@@ -259,9 +269,11 @@ def main(argv=None):
                    help="envs per env runner, RoMA and PPO alike (default: RoMAConfig's)")
     p.add_argument("--out", default=str(RESULTS / "throughput.json"))
     p.add_argument("--plot-only", action="store_true", help="redraw the PNG from --out")
+    p.add_argument("--baseline", help="another run's JSON to draw beside (before/after)")
     args = p.parse_args(argv)
+    baseline = json.loads(Path(args.baseline).read_text()) if args.baseline else None
     if args.plot_only:
-        return plot(json.loads(Path(args.out).read_text()))
+        return plot(json.loads(Path(args.out).read_text()), baseline)
     if args.num_envs is None:
         from rllib_roma import RoMAConfig
 
@@ -281,7 +293,7 @@ def main(argv=None):
     for n in args.sizes:
         out["sizes"][f"{n}g{n}r"] = measure(n, args)
         path.write_text(json.dumps(out, indent=1))
-    plot(out)
+    plot(out, baseline)
     ray.shutdown()
 
 

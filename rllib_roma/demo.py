@@ -10,8 +10,8 @@
    selectors train), then fine-tunes everything (`rllib_roma.join_example`). A progress
    line per iteration shows phase, roster and return; the greedy policy's score is printed
    at every roster change. Then a checkpoint round trip (same roster, same actions).
-   About 7–11 minutes on 2 cores (measured: 6 min 41 s in v0.3; 10 min 39 s in v0.4 while
-   the test suite ran beside it).
+   About 5 minutes on 2 cores (measured: 4 min 38 s in v0.5, which samples on a remote env
+   runner while learning; 6 min 41 s in v0.3).
 
     python -m rllib_roma.demo [--episodes 20] [--initial-episodes 1400] [--out demo_output]
 """

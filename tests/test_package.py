@@ -50,3 +50,13 @@ def test_rgb_array_render_returns_a_frame(name):
     # Not a blank canvas: bodies are drawn in colour.
     assert (frame != 255).any(axis=-1).mean() > 0.001
     env.close()
+
+
+def test_version_is_the_one_in_pyproject():
+    import re
+    from pathlib import Path
+
+    import rllib_roma
+
+    pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    assert rllib_roma.__version__ == re.search(r'^version = "(.+)"', pyproject, re.M)[1]
