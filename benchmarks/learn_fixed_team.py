@@ -38,6 +38,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
 PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
 SAMPLE_WHILE_LEARNING = False          # --sample-while-learning (a remote env runner)
+TOKEN_ENCODER_DTYPE = "float32"        # --token-encoder-dtype
 
 
 def roma_config(env, env_config, seed, num_envs, sample_while_learning=False):
@@ -46,7 +47,8 @@ def roma_config(env, env_config, seed, num_envs, sample_while_learning=False):
     return (RoMAConfig().environment(env, env_config=env_config)
             .env_runners(num_env_runners=int(sample_while_learning),
                          num_envs_per_env_runner=num_envs)
-            .training(sample_while_learning=sample_while_learning)
+            .training(sample_while_learning=sample_while_learning,
+                      token_encoder_dtype=TOKEN_ENCODER_DTYPE)
             .debugging(seed=seed))
 
 
@@ -154,8 +156,9 @@ def worker(args):
 
     import rllib_roma  # noqa: F401
 
-    global SAMPLE_WHILE_LEARNING
+    global SAMPLE_WHILE_LEARNING, TOKEN_ENCODER_DTYPE
     SAMPLE_WHILE_LEARNING = args.sample_while_learning
+    TOKEN_ENCODER_DTYPE = args.token_encoder_dtype
     torch.set_num_threads(1)
     ray.init(num_cpus=1 + int(args.sample_while_learning), include_dashboard=False,
              logging_level="ERROR", log_to_driver=False)
@@ -208,6 +211,7 @@ def main(argv=None):
     p.add_argument("--time-budget-min", type=float, default=float("inf"))
     p.add_argument("--sample-while-learning", action="store_true",
                    help="one remote env runner samples the next cycle during the updates")
+    p.add_argument("--token-encoder-dtype", default="float32", choices=["float32", "bfloat16"])
     p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -227,7 +231,8 @@ def main(argv=None):
                        "updates per 100 env steps, policy/targets every 2nd, tau 0.01, "
                        "gamma 0.99; 4 envs per runner; greedy evaluation on 20 fixed seeds"
                        + ("; sample_while_learning (1 remote env runner)"
-                          if args.sample_while_learning else "")}
+                          if args.sample_while_learning else "")
+                       + f"; token_encoder_dtype {args.token_encoder_dtype}"}
 
     def save():
         Path(args.out).write_text(json.dumps(out, indent=1))
@@ -240,7 +245,8 @@ def main(argv=None):
               "--eval-episodes", str(args.eval_episodes), "--pp-episodes",
               str(args.pp_episodes), "--pp-seed", str(args.pp_seed), "--num-envs",
               str(args.num_envs), "--time-budget-min", str(args.time_budget_min)] + (
-                  ["--sample-while-learning"] if args.sample_while_learning else [])
+                  ["--sample-while-learning"] if args.sample_while_learning else []) + [
+                  "--token-encoder-dtype", args.token_encoder_dtype]
     files = {k: Path(args.out).with_name(f".part_{k}.json") for k in parts}
     procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
                                   str(files[k])]) for k, v in parts.items()}

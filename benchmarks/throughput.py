@@ -4,8 +4,9 @@
     python benchmarks/throughput.py --sizes 2 8 --repeats 3
 
 Per size (Finding Home, ``n`` green + ``n`` red, capacity max(8, n) — the env default 8 is
-what a README user gets at 2g2r), one process, one torch thread, README defaults otherwise
-(batch 1024, 4 critic updates and 2 actor updates per 100 env steps):
+what a README user gets at 2g2r), one process, ``--torch-threads`` (1) in the driver,
+README defaults otherwise (batch 1024, 4 critic updates and 2 actor updates per 100 env
+steps):
 
 - ``raw_env``: the env alone with random actions, env steps/s;
 - ``ppo_sampling``: RLlib PPO's env runner on the same env (stock module, one shared
@@ -105,11 +106,17 @@ def ppo_config(n, num_envs):
                          policy_mapping_fn=lambda aid, ep, **kw: "shared"))
 
 
+#: --token-encoder-dtype (None: RoMAConfig's default; the option is absent before v0.5).
+TOKEN_ENCODER_DTYPE = None
+
+
 def roma_config(n, num_envs, num_env_runners=None):
     """RoMAConfig's defaults (``num_env_runners=None``: its default, 1)."""
     from rllib_roma import RoMAConfig
 
     cfg = RoMAConfig().environment("finding_home", env_config=env_config(n))
+    if TOKEN_ENCODER_DTYPE is not None:
+        cfg = cfg.training(token_encoder_dtype=TOKEN_ENCODER_DTYPE)
     if num_env_runners is not None:
         cfg = cfg.env_runners(num_env_runners=num_env_runners)
     return cfg.env_runners(num_envs_per_env_runner=num_envs).debugging(seed=0)
@@ -268,10 +275,17 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=None,
                    help="envs per env runner, RoMA and PPO alike (default: RoMAConfig's)")
     p.add_argument("--out", default=str(RESULTS / "throughput.json"))
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads in the driver (learner); a README user gets torch's "
+                        "default, one per core")
+    p.add_argument("--token-encoder-dtype", choices=["float32", "bfloat16"],
+                   help="RoMAConfig.training(token_encoder_dtype=...) (default: its default)")
     p.add_argument("--plot-only", action="store_true", help="redraw the PNG from --out")
     p.add_argument("--baseline", help="another run's JSON to draw beside (before/after)")
     args = p.parse_args(argv)
     baseline = json.loads(Path(args.baseline).read_text()) if args.baseline else None
+    global TOKEN_ENCODER_DTYPE
+    TOKEN_ENCODER_DTYPE = args.token_encoder_dtype
     if args.plot_only:
         return plot(json.loads(Path(args.out).read_text()), baseline)
     if args.num_envs is None:
@@ -285,15 +299,16 @@ def main(argv=None):
 
     import rllib_roma  # noqa: F401
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.torch_threads)
     # 2 CPUs: the remote env runner of the overlapped run takes the second one.
     ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     path = Path(args.out)
-    out = {**base_metadata(), "settings": vars(args) | {"torch_threads": 1}, "sizes": {}}
+    out = {**base_metadata(), "settings": vars(args), "sizes": {}}
     for n in args.sizes:
         out["sizes"][f"{n}g{n}r"] = measure(n, args)
         path.write_text(json.dumps(out, indent=1))
-    plot(out, baseline)
+    if Path(args.out).name == "throughput.json":          # the README's figure
+        plot(out, baseline)
     ray.shutdown()
 
 

@@ -111,3 +111,18 @@ def test_ensemble_mixture_is_a_probability_mixture():
     mixed = torch.softmax(mix_policy(block_logits, w), -1)
     expected = (w.unsqueeze(-1) * torch.softmax(block_logits, -1)).sum(1)
     torch.testing.assert_close(mixed, expected)
+
+
+def test_bfloat16_token_encoders_stay_close_to_float32():
+    """``token_encoder_dtype="bfloat16"``: same weights, same outputs up to bf16 rounding
+    (the encoders' ops run under autocast; their outputs come back as float32)."""
+    m32, probe = build_module(env_config={"num_green": 2, "num_red": 2})
+    m16, _ = build_module(env_config={"num_green": 2, "num_red": 2},
+                          token_encoder_dtype="bfloat16")
+    m16.set_state(m32.get_state())
+    b = joint_batch(probe)
+    tok, mask, self_slot = b["tokens"][:, 0], b["mask"][:, 0], b["slot"][:, 0]
+    l32, l16 = m32.policy_logits(tok, mask, self_slot), m16.policy_logits(tok, mask, self_slot)
+    assert l16.dtype == torch.float32 and not torch.equal(l16, l32)     # really bf16 inside
+    torch.testing.assert_close(l16, l32, atol=0.05, rtol=0.05)
+    torch.testing.assert_close(all_q(m16, b), all_q(m32, b), atol=0.05, rtol=0.05)

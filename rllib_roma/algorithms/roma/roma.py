@@ -60,6 +60,9 @@ ROMA_DEFAULTS = dict(
     hidden_dim=32, embedding_dim=8, num_heads=2, policy_feature_dim=128,
     value_feature_dim=64, block_hidden_dim=64, num_blocks=None,   # None: number of agent types
     use_id_embedding=True, ensemble_heads=True,
+    # "bfloat16": the token encoders (most of an update's work) under bfloat16 autocast —
+    # faster on CPUs with AVX512-BF16/AMX and on GPUs; a numerics deviation, off by default.
+    token_encoder_dtype="float32",
     # MATD3 (paper VI.B).
     replay_capacity=1_000_000, env_steps_per_cycle=100, critic_updates_per_cycle=4,
     policy_delay=2, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
@@ -196,7 +199,7 @@ class RoMAConfig(AlgorithmConfig):
         mc.update({k: getattr(self, k) for k in (
             "hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
             "value_feature_dim", "block_hidden_dim", "use_id_embedding", "ensemble_heads",
-            "exploration_initial_epsilon", "exploration_final_epsilon",
+            "token_encoder_dtype", "exploration_initial_epsilon", "exploration_final_epsilon",
             "exploration_timesteps")})
         mc["num_blocks"] = num_blocks
         return mc
@@ -328,6 +331,9 @@ class RoMAConfig(AlgorithmConfig):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be > 0"
                                  + (" (or None)" if name == "selector_lr" else ""))
+        if self.token_encoder_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"token_encoder_dtype={self.token_encoder_dtype!r} is not "
+                             "allowed; allowed: 'float32', 'bfloat16'")
         if self.reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.reward_mode!r} is not allowed; allowed: "
                              f"{list(REWARD_MODES)}")

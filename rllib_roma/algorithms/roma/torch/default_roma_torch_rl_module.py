@@ -67,13 +67,15 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
         common = dict(token_dim=c["token_dim"], num_actions=c["num_actions"],
                       hidden=c["hidden_dim"], embed_dim=embed, heads=c["num_heads"],
                       num_blocks=blocks, block_hidden=c["block_hidden_dim"])
-        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], **common)
+        low = c.get("token_encoder_dtype", "float32") == "bfloat16"
+        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], low_precision=low, **common)
         if not c["ensemble_heads"]:
             del self.policy.blocks
         if not self.inference_only:
             self.critic_encoder = TokenEncoder(c["token_dim"], c["hidden_dim"], embed,
                                                c["hidden_dim"], c["num_heads"],
-                                               extra_dim=c["num_actions"])
+                                               extra_dim=c["num_actions"],
+                                               low_precision=low)
             twin = {k: v for k, v in common.items() if k != "token_dim"}
             self.critics = nn.ModuleList(
                 [CriticNet(feature_dim=c["value_feature_dim"], **twin) for _ in range(2)])

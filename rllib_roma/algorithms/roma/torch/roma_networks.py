@@ -62,8 +62,11 @@ class TokenEncoder(nn.Module):
     """
 
     def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int,
-                 extra_dim: int = 0):
+                 extra_dim: int = 0, low_precision: bool = False):
         super().__init__()
+        # bfloat16 autocast for this encoder's ops (``token_encoder_dtype="bfloat16"``):
+        # it does most of an update's work, memory-bound over N·T tokens; off by default.
+        self.low_precision = low_precision
         self.token_mlp = mlp([token_dim + extra_dim, hidden, hidden], last_activation=True)
         self.merge = nn.Linear(hidden + embed_dim, hidden)
         self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
@@ -73,6 +76,12 @@ class TokenEncoder(nn.Module):
         """tokens (N, T, F), mask (N, T) bool, token_embeddings (T, d_e) — the same
         columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
         or None → (N, out_dim)."""
+        if self.low_precision:
+            with torch.autocast(tokens.device.type, dtype=torch.bfloat16):
+                return self._encode(tokens, mask, token_embeddings, self_index, extra).float()
+        return self._encode(tokens, mask, token_embeddings, self_index, extra)
+
+    def _encode(self, tokens, mask, token_embeddings, self_index, extra):
         # Both concatenations of the diagram (token ⊕ extra before the token MLP, feature ⊕
         # embedding before the merge) are computed as sums of split linear layers: the
         # parts that are per observer (extra) or per column (embedding) are projected once
@@ -171,9 +180,10 @@ def mix_values(block_values, block_weights):
 
 class PolicyNet(nn.Module):
     def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
-                 num_blocks, block_hidden):
+                 num_blocks, block_hidden, low_precision=False):
         super().__init__()
-        self.encoder = TokenEncoder(token_dim, hidden, embed_dim, feature_dim, heads)
+        self.encoder = TokenEncoder(token_dim, hidden, embed_dim, feature_dim, heads,
+                                    low_precision=low_precision)
         self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, num_actions)
 
     def forward(self, tokens, mask, token_embeddings, self_index, block_weights):
