@@ -1,10 +1,11 @@
 """One cycle's env steps from the env runners, optionally sampled while the learner learns.
 
-Synchronous (default): the driver asks every env runner for its share of
-``env_steps_per_cycle`` and waits, as RLlib's `synchronous_parallel_sample` does; the
-learner idles meanwhile.
+Synchronous (``num_env_runners=0``, or ``sample_while_learning=False``): the driver asks
+every env runner for its share of ``env_steps_per_cycle`` and waits, as RLlib's
+`synchronous_parallel_sample` does; the learner idles meanwhile.
 
-``sample_while_learning=True`` (needs ``num_env_runners >= 1``): the result of the request
+Overlapped (``sample_while_learning``: None = on whenever there is a remote env runner,
+RoMAConfig's default of one): the result of the request
 sent last cycle is collected and the next request goes out at once, so the remote env
 runners sample cycle k+1 while the learner runs cycle k's updates (on a 2-core machine:
 one core each). The weight push at the end of cycle k is queued behind the running
