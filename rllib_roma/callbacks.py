@@ -14,14 +14,15 @@ def progress_line(result: dict) -> str:
     per_agent = er.get("agent_episode_returns_mean") or {}
     # Agents that left have no recent episodes (NaN): average over those that have.
     vals = [v for v in per_agent.values() if v is not None and np.isfinite(v)]
-    ret = float(np.mean(vals)) if vals else float("nan")
+    ret = f"{float(np.mean(vals)):8.2f}" if vals else f"{'—':>8}"   # no episode ended yet
     steps = er.get("num_env_steps_sampled", 0) or 0
     dt = result.get("time_this_iter_s") or float("nan")
     learner = result.get("learners", {}).get(SHARED_MODULE_ID, {})
 
     def num(key):
+        """The loss, or a dash before the first update (replay still filling)."""
         v = learner.get(key)
-        return float("nan") if v is None else float(v)
+        return f"{'—':>8}" if v is None else f"{float(v):8.4f}"
 
     dyn = result.get("dynamic_agents") or {}
     phase = {"train": "train", "few_shot": "few-shot", "fine_tune": "fine-tune"}.get(
@@ -31,8 +32,8 @@ def progress_line(result: dict) -> str:
     return (f"iter {result.get('training_iteration', 0):5d} | {phase:<22} | "
             f"{dyn.get('roster', '?'):<16} | "
             f"env steps {int(er.get('num_env_steps_sampled_lifetime', 0) or 0):8d} | "
-            f"return/agent {ret:8.2f} | env steps/s {steps / dt:7.1f} | "
-            f"critic loss {num('critic_loss'):8.4f} | actor loss {num('actor_loss'):8.4f}")
+            f"return/agent {ret} | env steps/s {steps / dt:7.1f} | "
+            f"critic loss {num('critic_loss')} | actor loss {num('actor_loss')}")
 
 
 class ProgressLine(RLlibCallback):

@@ -60,3 +60,17 @@ def test_version_is_the_one_in_pyproject():
 
     pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
     assert rllib_roma.__version__ == re.search(r'^version = "(.+)"', pyproject, re.M)[1]
+
+
+def test_progress_line_shows_a_dash_before_the_first_update_and_the_loss_after():
+    from rllib_roma.callbacks import progress_line
+
+    base = {"training_iteration": 3, "time_this_iter_s": 0.5,
+            "env_runners": {"num_env_steps_sampled": 100,
+                            "num_env_steps_sampled_lifetime": 300}}
+    before = progress_line(base)
+    assert "critic loss        — | actor loss        —" in before and "nan" not in before
+    after = progress_line({**base, "learners": {"__shared__": {"critic_loss": 0.5,
+                                                                "actor_loss": -1.25}}})
+    assert "critic loss   0.5000 | actor loss  -1.2500" in after
+    assert "env steps      300" in after and "env steps/s   200.0" in after
