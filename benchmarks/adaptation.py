@@ -64,14 +64,17 @@ SIZES = {"3g3r": 1, "4g4r": 2}           # agents that join per team
 
 
 # ---------------------------------------------------------------------------- methods
-def _adapted(seed, num_envs, **dynamic):
-    """The seed's 2g2r model, loaded into a fresh algorithm."""
+def _adapted(seed, num_envs, **settings):
+    """The seed's 2g2r model, loaded into a fresh algorithm. ``settings``: dynamic_agents
+    kwargs, and training kwargs (e.g. ``token_encoder_dtype``)."""
     from rllib_roma import RoMAConfig
+    from rllib_roma.algorithms.roma.roma import ROMA_DEFAULTS
 
+    training = {k: settings.pop(k) for k in list(settings) if k in ROMA_DEFAULTS}
     algo = (RoMAConfig().environment("finding_home", env_config=dict(FH_2G2R))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .training(exploration_initial_epsilon=0.05)
-            .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
+            .training(exploration_initial_epsilon=0.05, **training)
+            .dynamic_agents(**settings).debugging(seed=seed)).build_algo()
     algo.load_module_weights(pickle.loads(weights_path(seed).read_bytes()))
     return algo
 

@@ -57,6 +57,7 @@ OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent l
 V03 = {"few_shot_lr": None, "few_shot_actor_loss": "all"}     # v0.3's gradient few-shot
 VARIANTS = {
     "search": {"new_agent_init": "search"},
+    "search_bf16": {"new_agent_init": "search", "token_encoder_dtype": "bfloat16"},
     "all_mean": {"new_agent_init": "all_mean"},
     "random": {"new_agent_init": "random"},
     "team_mean": {"new_agent_init": "team_mean"},            # reads the team label
