@@ -37,18 +37,18 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
 PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
-SAMPLE_WHILE_LEARNING = False          # --sample-while-learning (a remote env runner)
-TOKEN_ENCODER_DTYPE = "float32"        # --token-encoder-dtype
 
 
-def roma_config(env, env_config, seed, num_envs, sample_while_learning=False):
+def roma_config(env, env_config, seed, run):
+    """``run``: --num-envs, --sample-while-learning (one remote env runner) and
+    --token-encoder-dtype, as parsed."""
     from rllib_roma import RoMAConfig
 
     return (RoMAConfig().environment(env, env_config=env_config)
-            .env_runners(num_env_runners=int(sample_while_learning),
-                         num_envs_per_env_runner=num_envs)
-            .training(sample_while_learning=sample_while_learning,
-                      token_encoder_dtype=TOKEN_ENCODER_DTYPE)
+            .env_runners(num_env_runners=int(run.sample_while_learning),
+                         num_envs_per_env_runner=run.num_envs)
+            .training(sample_while_learning=run.sample_while_learning,
+                      token_encoder_dtype=run.token_encoder_dtype)
             .debugging(seed=seed))
 
 
@@ -67,13 +67,12 @@ def env_info():
 
 
 # ---------------------------------------------------------------------------- training
-def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, record,
+def train_finding_home(seed, episodes, eval_every, eval_episodes, run, record,
                        deadline=float("inf")):
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
-    algo = roma_config("finding_home", FH_CONFIG, seed, num_envs,
-                       SAMPLE_WHILE_LEARNING).build_algo()
+    algo = roma_config("finding_home", FH_CONFIG, seed, run).build_algo()
     module = algo.learner_group._learner.module
     curve, reached, train_time, t0 = [], None, 0.0, time.perf_counter()
     next_eval, done_eps = 0, 0
@@ -103,11 +102,10 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, num_envs, reco
             "train_env_steps_per_s": steps / train_time}
 
 
-def train_predator_prey(seed, episodes, num_envs, eval_episodes, deadline=float("inf")):
+def train_predator_prey(seed, episodes, run, eval_episodes, deadline=float("inf")):
     from rllib_roma.evaluation import evaluate
 
-    algo = roma_config("predator_prey", PP_CONFIG, seed, num_envs,
-                       SAMPLE_WHILE_LEARNING).build_algo()
+    algo = roma_config("predator_prey", PP_CONFIG, seed, run).build_algo()
     t = time.perf_counter()
     while True:
         result = algo.train()
@@ -156,9 +154,6 @@ def worker(args):
 
     import rllib_roma  # noqa: F401
 
-    global SAMPLE_WHILE_LEARNING, TOKEN_ENCODER_DTYPE
-    SAMPLE_WHILE_LEARNING = args.sample_while_learning
-    TOKEN_ENCODER_DTYPE = args.token_encoder_dtype
     torch.set_num_threads(1)
     ray.init(num_cpus=1 + int(args.sample_while_learning), include_dashboard=False,
              logging_level="ERROR", log_to_driver=False)
@@ -174,9 +169,9 @@ def worker(args):
             save()
 
         part.update(train_finding_home(args.worker_seed, args.episodes, args.eval_every,
-                                       args.eval_episodes, args.num_envs, record, deadline))
+                                       args.eval_episodes, args, record, deadline))
     else:
-        part.update(train_predator_prey(args.pp_seed, args.pp_episodes, args.num_envs,
+        part.update(train_predator_prey(args.pp_seed, args.pp_episodes, args,
                                         args.eval_episodes, deadline))
     part["status"] = "complete"
     save()

@@ -106,17 +106,14 @@ def ppo_config(n, num_envs):
                          policy_mapping_fn=lambda aid, ep, **kw: "shared"))
 
 
-#: --token-encoder-dtype (None: RoMAConfig's default; the option is absent before v0.5).
-TOKEN_ENCODER_DTYPE = None
-
-
-def roma_config(n, num_envs, num_env_runners=None):
-    """RoMAConfig's defaults (``num_env_runners=None``: its default, 1)."""
+def roma_config(n, num_envs, num_env_runners=None, token_encoder_dtype=None):
+    """RoMAConfig's defaults (None: its default; ``token_encoder_dtype`` is absent before
+    v0.5, so baseline runs leave it None)."""
     from rllib_roma import RoMAConfig
 
     cfg = RoMAConfig().environment("finding_home", env_config=env_config(n))
-    if TOKEN_ENCODER_DTYPE is not None:
-        cfg = cfg.training(token_encoder_dtype=TOKEN_ENCODER_DTYPE)
+    if token_encoder_dtype is not None:
+        cfg = cfg.training(token_encoder_dtype=token_encoder_dtype)
     if num_env_runners is not None:
         cfg = cfg.env_runners(num_env_runners=num_env_runners)
     return cfg.env_runners(num_envs_per_env_runner=num_envs).debugging(seed=0)
@@ -203,10 +200,11 @@ def measure(n, args):
            "raw_env": raw_env(n, args.steps, args.repeats),
            "ppo_sampling": runner_sampling(ppo_config(n, args.num_envs), args.steps,
                                            args.repeats),
-           "roma_sampling": runner_sampling(roma_config(n, args.num_envs), args.steps,
+           "roma_sampling": runner_sampling(roma_config(n, args.num_envs, None,
+                                                        args.token_encoder_dtype), args.steps,
                                             args.repeats)}
     for key, runners in (("full_training", None), ("full_training_in_driver", 0)):
-        algo = roma_config(n, args.num_envs, runners).training(
+        algo = roma_config(n, args.num_envs, runners, args.token_encoder_dtype).training(
             num_steps_sampled_before_learning_starts=1024).build_algo()
         try:
             while len(algo.replay) < 1024:
@@ -284,8 +282,6 @@ def main(argv=None):
     p.add_argument("--baseline", help="another run's JSON to draw beside (before/after)")
     args = p.parse_args(argv)
     baseline = json.loads(Path(args.baseline).read_text()) if args.baseline else None
-    global TOKEN_ENCODER_DTYPE
-    TOKEN_ENCODER_DTYPE = args.token_encoder_dtype
     if args.plot_only:
         return plot(json.loads(Path(args.out).read_text()), baseline)
     if args.num_envs is None:
