@@ -1,8 +1,14 @@
-"""Does RoMA learn with a fixed team? Finding Home 2g2r over seeds and Predator-Prey 3v1,
-measured in one run (throughput: `benchmarks/throughput.py`).
+"""Does each algorithm learn with a fixed team? Finding Home 2g2r over seeds and
+Predator-Prey 3v1, RoMA and the paper's baselines measured in one run (throughput:
+`benchmarks/throughput.py`).
 
     python benchmarks/learn_fixed_team.py                       # paper budget: 30k episodes
     python benchmarks/learn_fixed_team.py --time-budget-min 60  # what fits in an hour
+    python benchmarks/learn_fixed_team.py --algos RoMA MATD3Attention MAAC --episodes 3000
+    python benchmarks/learn_fixed_team.py --algos MAAC --lr 3e-4   # one point of a sweep
+
+The algorithms run one after another (each one's seeds in parallel); ``--resume`` skips
+those already complete in ``--out``.
 
 Seeds (and the Predator-Prey run) train in parallel processes, one torch thread each; each
 stops at ``--episodes`` or at ``--time-budget-min`` of wall-clock, whichever comes first.
@@ -39,16 +45,26 @@ FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
 PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
 
 
-def roma_config(env, env_config, seed, run):
-    """``run``: --num-envs, --sample-while-learning (one remote env runner) and
-    --token-encoder-dtype, as parsed."""
-    from rllib_roma import RoMAConfig
+ALGOS = ("RoMA", "MATD3Attention", "MAAC")
 
-    return (RoMAConfig().environment(env, env_config=env_config)
+
+def roma_config(env, env_config, seed, run):
+    """``run``: --worker-algo, --num-envs, --sample-while-learning (one remote env runner),
+    --token-encoder-dtype, --lr and --tau, as parsed."""
+    import rllib_roma
+
+    config_class = getattr(rllib_roma, f"{run.worker_algo}Config")
+    training = {"sample_while_learning": run.sample_while_learning}
+    if run.worker_algo != "MAAC":
+        training["token_encoder_dtype"] = run.token_encoder_dtype
+    if run.lr is not None:
+        training.update(actor_lr=run.lr, critic_lr=run.lr)
+    if run.tau is not None:
+        training["tau"] = run.tau
+    return (config_class().environment(env, env_config=env_config)
             .env_runners(num_env_runners=int(run.sample_while_learning),
                          num_envs_per_env_runner=run.num_envs)
-            .training(sample_while_learning=run.sample_while_learning,
-                      token_encoder_dtype=run.token_encoder_dtype)
+            .training(**training)
             .debugging(seed=seed))
 
 
@@ -85,7 +101,8 @@ def train_finding_home(seed, episodes, eval_every, eval_episodes, run, record,
                           "team_return": r, "normalized_score": score})
             if reached is None and score >= 0.8:
                 reached = {"episodes": done_eps, "train_seconds": round(train_time, 1)}
-            print(f"[FH seed {seed}] episodes {done_eps:6d}  train {train_time:7.0f}s  "
+            print(f"[{run.worker_algo} FH seed {seed}] episodes {done_eps:6d}  "
+                  f"train {train_time:7.0f}s  "
                   f"greedy team return {r:8.2f}  normalized {score:6.3f}", flush=True)
             record(curve, reached)
             next_eval += eval_every
@@ -111,7 +128,7 @@ def train_predator_prey(seed, episodes, run, eval_episodes, deadline=float("inf"
         result = algo.train()
         eps = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
         if result["training_iteration"] % 50 == 0:
-            print(f"[PP seed {seed}] episodes {eps}", flush=True)
+            print(f"[{run.worker_algo} PP seed {seed}] episodes {eps}", flush=True)
         if eps >= episodes or time.perf_counter() > deadline:
             break
     module = algo.learner_group._learner.module
@@ -132,16 +149,17 @@ def plot(out, path):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for seed, run in out["finding_home"].items():
-        c = run["curve"]
-        ax.plot([p["episodes"] for p in c], [p["normalized_score"] for p in c],
-                label=f"seed {seed}")
+    for i, (algo, res) in enumerate(out["algorithms"].items()):
+        for j, run in enumerate(res.get("finding_home", {}).values()):
+            c = run["curve"]
+            ax.plot([p["episodes"] for p in c], [p["normalized_score"] for p in c],
+                    color=f"C{i}", alpha=0.8, label=algo if j == 0 else None)
     ax.axhline(0.8, ls="--", c="gray", label="target 0.8")
     ax.axhline(1.0, ls=":", c="green", label="scripted")
     ax.axhline(0.0, ls=":", c="red", label="random")
     ax.set_xlabel("training episodes")
     ax.set_ylabel("normalized score (greedy, 20 episodes)")
-    ax.set_title("RoMA, Finding Home 2g2r, fixed team")
+    ax.set_title("Finding Home 2g2r, fixed team (one line per seed)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -194,6 +212,54 @@ def summarize(runs):
     }
 
 
+def run_algorithm(algo, args, out_path):
+    """Every seed (and the Predator-Prey run) of one algorithm, in parallel processes."""
+    import subprocess
+
+    parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
+    if args.pp_episodes > 0:
+        parts["pp"] = ["--worker", "pp"]
+    common = ["--episodes", str(args.episodes), "--eval-every", str(args.eval_every),
+              "--eval-episodes", str(args.eval_episodes), "--pp-episodes",
+              str(args.pp_episodes), "--pp-seed", str(args.pp_seed), "--num-envs",
+              str(args.num_envs), "--time-budget-min", str(args.time_budget_min),
+              "--worker-algo", algo, "--token-encoder-dtype", args.token_encoder_dtype] + (
+                  ["--sample-while-learning"] if args.sample_while_learning else []) + (
+                  ["--lr", str(args.lr)] if args.lr is not None else []) + (
+                  ["--tau", str(args.tau)] if args.tau is not None else [])
+    files = {k: out_path.with_name(f".part_{algo}_{k}.json") for k in parts}
+    procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
+                                  str(files[k])]) for k, v in parts.items()}
+    for p_ in procs.values():
+        p_.wait()
+    results = {k: json.loads(f.read_text()) for k, f in files.items() if f.exists()}
+    res = {"finding_home": {k.removeprefix("fh_seed"): v for k, v in results.items()
+                            if k.startswith("fh_")}}
+    runs = list(res["finding_home"].values())
+    if runs:
+        res["summary"] = summarize(runs)
+        res["train_env_steps_per_s_parallel_median"] = float(
+            np.median([r["train_env_steps_per_s"] for r in runs if "train_env_steps_per_s" in r]
+                      or [float("nan")]))
+    if "pp" in results:
+        res["predator_prey_3v1"] = results["pp"]
+    res["status"] = "complete" if all(r.get("status") == "complete"
+                                      for r in results.values()) else "incomplete"
+    for f in files.values():
+        f.unlink(missing_ok=True)
+    return res
+
+
+SETTINGS = {
+    "RoMA": "RoMAConfig defaults (paper VI.B): replay 1e6, batch 1024, 4 critic updates per "
+            "100 env steps, policy/targets every 2nd, tau 0.01, gamma 0.99, lr 1e-3",
+    "MATD3Attention": "MATD3AttentionConfig defaults: RoMA's MATD3 settings and extractors, "
+                      "per-agent encoders and heads, no ID embeddings, no ensemble",
+    "MAAC": "MAACConfig defaults (MAAC main.py): hidden 128, 4 heads, lr 1e-3, tau 1e-3, "
+            "reward_scale 100, every update steps policies; RoMA's replay and schedule",
+}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=30_000)
@@ -207,7 +273,13 @@ def main(argv=None):
     p.add_argument("--sample-while-learning", action="store_true",
                    help="one remote env runner samples the next cycle during the updates")
     p.add_argument("--token-encoder-dtype", default="float32", choices=["float32", "bfloat16"])
+    p.add_argument("--algos", nargs="+", choices=ALGOS, default=["RoMA"])
+    p.add_argument("--lr", type=float, help="actor_lr = critic_lr (default: each algorithm's)")
+    p.add_argument("--tau", type=float, help="(default: each algorithm's)")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the algorithms already complete in --out")
     p.add_argument("--out", default=str(RESULTS / "learn_fixed_team.json"))
+    p.add_argument("--worker-algo", choices=ALGOS, default="RoMA", help=argparse.SUPPRESS)
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -215,58 +287,40 @@ def main(argv=None):
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # Ray on 127.0.0.1
     if args.worker:
         return worker(args)
-    import subprocess
-
     import rllib_roma  # noqa: F401
 
+    out_path = Path(args.out)
+    previous = json.loads(out_path.read_text()) if args.resume and out_path.exists() else {}
     out = {"command": "python benchmarks/" + " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
            "date": datetime.now(UTC).isoformat(timespec="seconds"), **env_info(),
            "args": vars(args), "status": "running",
-           "settings": "RoMAConfig defaults (paper VI.B): replay 1e6, batch 1024, 4 critic "
-                       "updates per 100 env steps, policy/targets every 2nd, tau 0.01, "
-                       "gamma 0.99; 4 envs per runner; greedy evaluation on 20 fixed seeds"
-                       + ("; sample_while_learning (1 remote env runner)"
-                          if args.sample_while_learning else "")
-                       + f"; token_encoder_dtype {args.token_encoder_dtype}"}
+           "settings": {a: SETTINGS[a] for a in args.algos},
+           "common": "4 envs per runner; greedy evaluation on 20 fixed seeds"
+                     + ("; sample_while_learning (1 remote env runner)"
+                        if args.sample_while_learning else "")
+                     + f"; token_encoder_dtype {args.token_encoder_dtype} (RoMA, MATD3Attention)"
+                     + (f"; lr {args.lr}" if args.lr is not None else "")
+                     + (f"; tau {args.tau}" if args.tau is not None else ""),
+           "algorithms": {a: r for a, r in previous.get("algorithms", {}).items()
+                          if r.get("status") == "complete"}}
 
     def save():
-        Path(args.out).write_text(json.dumps(out, indent=1))
+        out_path.write_text(json.dumps(out, indent=1))
 
     save()
-    parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
-    if args.pp_episodes > 0:
-        parts["pp"] = ["--worker", "pp"]
-    common = ["--episodes", str(args.episodes), "--eval-every", str(args.eval_every),
-              "--eval-episodes", str(args.eval_episodes), "--pp-episodes",
-              str(args.pp_episodes), "--pp-seed", str(args.pp_seed), "--num-envs",
-              str(args.num_envs), "--time-budget-min", str(args.time_budget_min)] + (
-                  ["--sample-while-learning"] if args.sample_while_learning else []) + [
-                  "--token-encoder-dtype", args.token_encoder_dtype]
-    files = {k: Path(args.out).with_name(f".part_{k}.json") for k in parts}
-    procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
-                                  str(files[k])]) for k, v in parts.items()}
-    for p_ in procs.values():
-        p_.wait()
-    results = {k: json.loads(f.read_text()) for k, f in files.items() if f.exists()}
-    out["finding_home"] = {k.removeprefix("fh_seed"): v for k, v in results.items()
-                           if k.startswith("fh_")}
-    runs = list(out["finding_home"].values())
-    if runs:
-        out["summary"] = summarize(runs)
-        out["train_env_steps_per_s_parallel_median"] = float(
-            np.median([r["train_env_steps_per_s"] for r in runs if "train_env_steps_per_s" in r]
-                      or [float("nan")]))
-    if "pp" in results:
-        out["predator_prey_3v1"] = results["pp"]
+    for algo in args.algos:
+        if algo in out["algorithms"]:
+            print(f"{algo}: complete in {out_path}, skipped (--resume)")
+            continue
+        out["algorithms"][algo] = run_algorithm(algo, args, out_path)
+        save()
     out["status"] = "complete"
     save()
-    for f in files.values():
-        f.unlink(missing_ok=True)
-    if runs:
-        plot(out, Path(args.out).with_suffix(".png"))
-    print(json.dumps({"summary": out.get("summary"),
-                      "train_env_steps_per_s": out.get("train_env_steps_per_s_parallel_median"),
-                      "predator_prey_3v1": out.get("predator_prey_3v1")}, indent=1))
+    plot(out, out_path.with_suffix(".png"))
+    print(json.dumps({a: {"summary": r.get("summary"),
+                          "train_env_steps_per_s": r.get("train_env_steps_per_s_parallel_median"),
+                          "predator_prey_3v1": r.get("predator_prey_3v1")}
+                      for a, r in out["algorithms"].items()}, indent=1))
 
 
 if __name__ == "__main__":

@@ -77,41 +77,49 @@ def env_model_config(env) -> dict:
     }
 
 
-def roma_module_spec(model_config: dict, agent_ids, observation_space, action_space,
-                     inference_only: bool) -> MultiRLModuleSpec:
+def roma_module_classes():
+    """RoMA's (shared, agent, multi) module classes; a baseline's config names its own."""
     from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import (
         RoMAAgentModule,
         RoMAMultiRLModule,
         RoMASharedModule,
     )
 
+    return RoMASharedModule, RoMAAgentModule, RoMAMultiRLModule
+
+
+def roma_module_spec(model_config: dict, agent_ids, observation_space, action_space,
+                     inference_only: bool, classes=None) -> MultiRLModuleSpec:
+    """``classes``: (shared, agent, multi) module classes (default: RoMA's)."""
+    shared_cls, agent_cls, multi_cls = classes or roma_module_classes()
+
     def spec(cls):
         return RLModuleSpec(module_class=cls, observation_space=observation_space,
                             action_space=action_space, model_config=dict(model_config),
                             inference_only=inference_only)
 
-    specs = {SHARED_MODULE_ID: spec(RoMASharedModule)}
+    specs = {SHARED_MODULE_ID: spec(shared_cls)}
     for aid in agent_ids:
         if aid not in model_config["slot_index"]:
             raise ValueError(f"agent id {aid!r} is not a slot of the env; allowed: "
                              f"{list(model_config['slot_index'])}")
-        specs[aid] = spec(RoMAAgentModule)
-    return MultiRLModuleSpec(multi_rl_module_class=RoMAMultiRLModule, rl_module_specs=specs,
+        specs[aid] = spec(agent_cls)
+    return MultiRLModuleSpec(multi_rl_module_class=multi_cls, rl_module_specs=specs,
                              inference_only=inference_only)
 
 
 
-def agent_module_spec(model_config: dict, env, inference_only: bool) -> RLModuleSpec:
+def agent_module_spec(model_config: dict, env, inference_only: bool,
+                      module_class=None) -> RLModuleSpec:
     """The spec of one agent's module, for `Algorithm.add_module` at runtime.
 
     ``inference_only=True``: the env runners build it from this spec as is (RLlib sets it
     False on the learners' copy, `core/learner/learner.py:836`); the full model config is
     given here because runtime specs do not get ``config.model_config`` merged in.
+    ``module_class``: the algorithm's agent module class (default: RoMA's).
     """
-    from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import RoMAAgentModule
-
     first = env.possible_agents[0]
-    return RLModuleSpec(module_class=RoMAAgentModule,
+    return RLModuleSpec(module_class=module_class or roma_module_classes()[1],
                         observation_space=env.observation_spaces[first],
                         action_space=env.action_spaces[first],
                         model_config=dict(model_config), inference_only=inference_only)

@@ -134,8 +134,9 @@ class DynamicAgents:
         new = [a for a in ids if a not in self.module_ids()]
         returning = [a for a in ids if a not in new]
         for aid in new:
-            self.algo.add_module(aid, agent_module_spec(self.algo.roma_model_config,
-                                                        self._env, inference_only=True))
+            self.algo.add_module(aid, agent_module_spec(
+                self.algo.roma_model_config, self._env, inference_only=True,
+                module_class=self.algo.config.module_classes()[1]))
         if new:
             self._start_few_shot(new, team)
         self.push_weights()
@@ -152,7 +153,7 @@ class DynamicAgents:
         cfg = self.algo.config
         reference = self.init_reference(team)
         self.algo.learner_group.foreach_learner(
-            lambda lrn, _n=new, _r=reference: lrn.init_agent_modules(_n, _r))
+            lambda lrn, _n=new, _r=reference: lrn.start_join(_n, _r))
         if cfg.new_agent_init == "search" and cfg.init_search_episodes > 0:
             if self.search is None:
                 old = [m for m in self.module_ids() if m not in self.learning and m not in new]

@@ -40,6 +40,7 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
     env_model_config,
     map_agent_to_own_module,
+    roma_module_classes,
     roma_module_spec,
 )
 from rllib_roma.algorithms.roma.dynamic_agents import (
@@ -113,9 +114,14 @@ class RoMAConfig(AlgorithmConfig):
     in ``env_config`` (applied by the algorithm, see `dynamic_agents.py`).
     """
 
+    #: Each agent its own token feature extractor (MATD3Attention); RoMA shares them.
+    per_agent_encoders = False
+    #: The algorithm's own `.training(...)` settings and their defaults.
+    TRAINING_DEFAULTS = ROMA_DEFAULTS
+
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or RoMA)
-        for k, v in {**ROMA_DEFAULTS, **DYNAMIC_AGENTS_DEFAULTS}.items():
+        for k, v in {**self.TRAINING_DEFAULTS, **DYNAMIC_AGENTS_DEFAULTS}.items():
             setattr(self, k, v)
         self.callbacks_class = [DynamicAgentsCallback]
         self.gamma = 0.99
@@ -134,8 +140,8 @@ class RoMAConfig(AlgorithmConfig):
         self.lr = None
 
     def training(self, **kwargs) -> RoMAConfig:
-        """Accepts every key of `ROMA_DEFAULTS` plus `AlgorithmConfig.training`'s own."""
-        own = {k: kwargs.pop(k) for k in list(kwargs) if k in ROMA_DEFAULTS}
+        """Accepts every key of `TRAINING_DEFAULTS` plus `AlgorithmConfig.training`'s own."""
+        own = {k: kwargs.pop(k) for k in list(kwargs) if k in self.TRAINING_DEFAULTS}
         super().training(**kwargs)
         for k, v in own.items():
             if v is not NotProvided:
@@ -202,6 +208,7 @@ class RoMAConfig(AlgorithmConfig):
             "token_encoder_dtype", "exploration_initial_epsilon", "exploration_final_epsilon",
             "exploration_timesteps")})
         mc["num_blocks"] = num_blocks
+        mc["per_agent_encoders"] = self.per_agent_encoders
         return mc
 
     def initial_agent_ids(self, env=None) -> list[str]:
@@ -233,7 +240,12 @@ class RoMAConfig(AlgorithmConfig):
         agents = self.initial_agent_ids(probe)
         first = probe.possible_agents[0]
         return roma_module_spec(mc, agents, probe.observation_spaces[first],
-                                probe.action_spaces[first], inference_only)
+                                probe.action_spaces[first], inference_only,
+                                classes=self.module_classes())
+
+    def module_classes(self):
+        """(shared, agent, multi) RLModule classes of this algorithm."""
+        return roma_module_classes()
 
     def get_default_rl_module_spec(self):
         # RLlib's `rl_module_spec` property asks for a single-module default; the real

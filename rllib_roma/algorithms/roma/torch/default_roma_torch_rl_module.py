@@ -41,8 +41,10 @@ from rllib_roma.algorithms.roma.torch.roma_networks import (
     CriticNet,
     PolicyNet,
     TokenEncoder,
+    TokenFeatures,
     mix_policy,
     mix_values,
+    per_slot,
 )
 
 
@@ -68,14 +70,17 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
                       hidden=c["hidden_dim"], embed_dim=embed, heads=c["num_heads"],
                       num_blocks=blocks, block_hidden=c["block_hidden_dim"])
         low = c.get("token_encoder_dtype", "float32") == "bfloat16"
-        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], low_precision=low, **common)
+        shared_features = not c.get("per_agent_encoders", False)
+        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], low_precision=low,
+                                own_features=shared_features, **common)
         if not c["ensemble_heads"]:
             del self.policy.blocks
         if not self.inference_only:
             self.critic_encoder = TokenEncoder(c["token_dim"], c["hidden_dim"], embed,
                                                c["hidden_dim"], c["num_heads"],
                                                extra_dim=c["num_actions"],
-                                               low_precision=low)
+                                               low_precision=low,
+                                               own_features=shared_features)
             twin = {k: v for k, v in common.items() if k != "token_dim"}
             self.critics = nn.ModuleList(
                 [CriticNet(feature_dim=c["value_feature_dim"], **twin) for _ in range(2)])
@@ -106,6 +111,11 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
     def critic_parameters(self) -> list[nn.Parameter]:
         return list(self.critic_encoder.parameters()) + list(self.critics.parameters())
 
+    def own_parameters(self, network: str) -> list[nn.Parameter]:
+        """The shared parameters of ``network`` ("policy" or "critic")."""
+        return list(self.policy.parameters()) if network == "policy" else \
+            self.critic_parameters()
+
     def _forward(self, batch, **kwargs):
         raise ValueError(f"{SHARED_MODULE_ID!r} holds shared layers only; no agent may be "
                          "mapped to it (use one module id per agent)")
@@ -125,8 +135,14 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
         else:
             self.policy_head = CandidateBlocks(1, c["policy_feature_dim"],
                                                c["block_hidden_dim"], c["num_actions"])
+        embed = d if c["use_id_embedding"] else 0
+        if c.get("per_agent_encoders", False):          # MATD3Attention: own extractors
+            self.policy_features = TokenFeatures(c["token_dim"], c["hidden_dim"], embed)
         if self.inference_only:
             return
+        if c.get("per_agent_encoders", False):
+            self.critic_features = TokenFeatures(c["token_dim"], c["hidden_dim"], embed,
+                                                 extra_dim=c["num_actions"])
         if c["use_id_embedding"]:
             self.critic_embedding = nn.Parameter(torch.randn(d))
         if c["ensemble_heads"]:
@@ -142,9 +158,9 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
         # The embeddings and selectors are plain parameters of this module: their targets
         # sit in one ParameterDict, keyed by name.
         self.target = make_target_network(self._own_tensors())
-        if hasattr(self, "policy_head"):
-            self.target_policy_head = make_target_network(self.policy_head)
-            self.target_critic_heads = make_target_network(self.critic_heads)
+        for name in self.OWN_NETWORKS:
+            if hasattr(self, name):
+                setattr(self, f"target_{name}", make_target_network(getattr(self, name)))
 
     def _own_tensors(self) -> nn.ParameterDict:
         """This module's own (non-head) parameters, as a module: the same Parameter
@@ -154,21 +170,23 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
     @override(TargetNetworkAPI)
     def get_target_network_pairs(self):
         pairs = [(self._own_tensors(), self.target)]
-        if hasattr(self, "policy_head"):
-            pairs += [(self.policy_head, self.target_policy_head),
-                      (self.critic_heads, self.target_critic_heads)]
+        pairs += [(getattr(self, n), getattr(self, f"target_{n}")) for n in self.OWN_NETWORKS
+                  if hasattr(self, n)]
         return pairs
 
     def get_non_inference_attributes(self) -> list[str]:
-        return ["critic_embedding", "critic_selector", "critic_heads", "target",
-                "target_policy_head", "target_critic_heads"]
+        return ["critic_embedding", "critic_selector", "critic_heads", "critic_features",
+                "target", *(f"target_{n}" for n in self.OWN_NETWORKS)]
+
+    #: Sub-networks an agent may own (per-agent heads, MATD3Attention's extractors).
+    OWN_NETWORKS = ("policy_head", "critic_heads", "policy_features", "critic_features")
+    #: Its feature extractors: what a baseline's transfer on a join builds anew.
+    ENCODERS = ("policy_features", "critic_features")
 
     def own_parameters(self, network: str) -> list[nn.Parameter]:
         """This agent's trainable parameters of ``network`` ("policy" or "critic")."""
-        names = {"policy": ("policy_embedding", "policy_selector", "policy_head"),
-                 "critic": ("critic_embedding", "critic_selector", "critic_heads")}[network]
         return [p for n, p in self.named_parameters()
-                if n.split(".")[0] in names]
+                if n.split(".")[0].startswith(network)]
 
     def _forward(self, batch, **kwargs):
         raise ValueError("an agent's RoMA module acts only through RoMAMultiRLModule, which "
@@ -224,6 +242,7 @@ class RoMAMultiRLModule(MultiRLModule):
         """Per-slot tables of every agent's own parameters, built differentiably.
 
         Returns {"embedding": (S, d_e) or None, "selector": (S, K) or None,
+        "features": {slot: that agent's `TokenFeatures`} (``per_agent_encoders``) or None,
         "head_rows": (S,) row into "heads" (ensemble off), "heads": stacked head weights}.
         Slots without a module get zeros (they are never present).
         """
@@ -239,7 +258,11 @@ class RoMAMultiRLModule(MultiRLModule):
                 return [m.target[name] for m in mods]
             return [getattr(m, name) for m in mods]
 
-        out: dict[str, Any] = {"embedding": None, "selector": None}
+        out: dict[str, Any] = {"embedding": None, "selector": None, "features": None}
+        if c.get("per_agent_encoders", False):
+            name = ("target_" if target else "") + f"{network}_features"
+            out["features"] = {self.slot_of(m): getattr(self._rl_modules[m], name)
+                               for m in mids}
         if c["use_id_embedding"]:
             rows = torch.stack(own(f"{network}_embedding"))
             out["embedding"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
@@ -290,7 +313,8 @@ class RoMAMultiRLModule(MultiRLModule):
         net = self.shared.target_policy if target else self.shared.policy
         tab = self._tables("policy", target)
         token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], token_slot)
-        z = net.encoder(tokens, mask, token_emb, self_index)
+        z = net.encoder(tokens, mask, token_emb, self_index,
+                        features=_observer_features(tab["features"], self_slot))
         if self.cfg["ensemble_heads"]:
             weights = F.softmax(tab["selector"][self_slot], dim=-1)
             raw = net.blocks(z)                                            # (N, K, A)
@@ -325,7 +349,8 @@ class RoMAMultiRLModule(MultiRLModule):
         self_index = (tok[..., self.cfg["is_self_feature"]] * msk).argmax(dim=-1)
         token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"],
                                                                    token_slot)
-        u[flat] = encoder(tok, msk, token_emb, self_index, extra=actions_onehot[flat])
+        u[flat] = encoder(tok, msk, token_emb, self_index, extra=actions_onehot[flat],
+                          features=_observer_features(tab["features"], agent_slot[flat]))
         return u, tab
 
     def critic_action_inputs(self, twin, u, actions_onehot, agent_slot, tab, target=False):
@@ -410,6 +435,20 @@ def exploration_epsilon(cfg: dict, t: int) -> float:
                  cfg["exploration_timesteps"])
     frac = 1.0 if n <= 0 else min(1.0, max(0, t) / n)
     return float(e0 + frac * (e1 - e0))
+
+
+def _observer_features(features_by_slot, observer_slot):
+    """Per-agent token features (MATD3Attention), each observer through its own
+    `TokenFeatures`; None (shared features) when the model has none."""
+    if features_by_slot is None:
+        return None
+    def features(tokens, token_embeddings, extra):
+        rows, fixed = {"tokens": tokens, "extra": extra}, {}
+        per_row = token_embeddings is not None and token_embeddings.dim() == 3
+        (rows if per_row else fixed)["token_embeddings"] = token_embeddings
+        return per_slot(features_by_slot, observer_slot, rows, fixed)
+
+    return features
 
 
 def _lookup(table, slots):

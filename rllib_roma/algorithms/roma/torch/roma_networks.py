@@ -51,37 +51,28 @@ def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class TokenEncoder(nn.Module):
-    """Entity tokens of one observer → one feature vector (paper IV.A–C).
+class TokenFeatures(nn.Module):
+    """Per-token features of one observer's tokens (the part of the extractor before
+    attention): token MLP on token ⊕ extra, then merge with the token's ID embedding.
 
     ``extra_dim``: a per-observer vector appended to every token (the critic's action).
     Appending it *before* the token MLP matters: the value of an action depends on where
     things are relative to the observer (e.g. its home), and a product of the two is easy
     for a token MLP that sees both, slow to learn after attention has pooled the tokens
     (measured: correlation of Q(a) with the home direction 0.2 vs 0.8 after 1.5k fits).
+
+    RoMA shares one (inside `TokenEncoder`); MATD3Attention gives every agent its own
+    (``per_agent_encoders``), applied per observer by `per_slot`.
     """
 
-    def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int,
-                 extra_dim: int = 0, low_precision: bool = False):
+    def __init__(self, token_dim: int, hidden: int, embed_dim: int, extra_dim: int = 0):
         super().__init__()
-        # bfloat16 autocast for this encoder's ops (``token_encoder_dtype="bfloat16"``):
-        # it does most of an update's work, memory-bound over N·T tokens; off by default.
-        self.low_precision = low_precision
         self.token_mlp = mlp([token_dim + extra_dim, hidden, hidden], last_activation=True)
         self.merge = nn.Linear(hidden + embed_dim, hidden)
-        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
-        self.out = mlp([hidden, out_dim], last_activation=True)
 
-    def forward(self, tokens, mask, token_embeddings, self_index, extra=None):
-        """tokens (N, T, F), mask (N, T) bool, token_embeddings (T, d_e) — the same
-        columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
-        or None → (N, out_dim)."""
-        if self.low_precision:
-            with torch.autocast(tokens.device.type, dtype=torch.bfloat16):
-                return self._encode(tokens, mask, token_embeddings, self_index, extra).float()
-        return self._encode(tokens, mask, token_embeddings, self_index, extra)
-
-    def _encode(self, tokens, mask, token_embeddings, self_index, extra):
+    def forward(self, tokens, token_embeddings=None, extra=None):
+        """tokens (N, T, F), token_embeddings (T, d_e) or (N, T, d_e) or None, extra (N, E)
+        or None → (N, T, h)."""
         # Both concatenations of the diagram (token ⊕ extra before the token MLP, feature ⊕
         # embedding before the merge) are computed as sums of split linear layers: the
         # parts that are per observer (extra) or per column (embedding) are projected once
@@ -96,7 +87,59 @@ class TokenEncoder(nn.Module):
         merged = F.linear(h, self.merge.weight[:, :hidden], self.merge.bias)
         if token_embeddings is not None:
             merged = merged + F.linear(token_embeddings, self.merge.weight[:, hidden:])
-        h = F.relu(merged)
+        return F.relu(merged)
+
+
+def per_slot(modules_by_slot: dict, slots, rows: dict, fixed: dict | None = None):
+    """``modules_by_slot[s](**rows_of_s, **fixed)`` for every row, one call per distinct
+    slot (rows regrouped, then put back in order). ``rows``: keyword inputs whose first
+    dimension is the row (or None); ``fixed``: passed to every call unchanged."""
+    order = torch.argsort(slots, stable=True)
+    values, counts = torch.unique_consecutive(slots[order], return_counts=True)
+    chunks, start = [], 0
+    for s, n in zip(values.tolist(), counts.tolist(), strict=True):
+        idx = order[start:start + n]
+        start += n
+        chunks.append(modules_by_slot[s](
+            **{k: None if x is None else x[idx] for k, x in rows.items()}, **(fixed or {})))
+    inverse = torch.empty_like(order)
+    inverse[order] = torch.arange(len(order), device=order.device)
+    return torch.cat(chunks)[inverse]
+
+
+class TokenEncoder(TokenFeatures):
+    """Entity tokens of one observer → one feature vector (paper IV.A–C): `TokenFeatures`,
+    then one attention layer read at the observer's own token, then a Linear + ReLU.
+
+    ``own_features=False`` (MATD3Attention): the token features come from each agent's
+    own `TokenFeatures`, passed to `forward` as ``features``; this encoder then holds
+    only the shared attention and output layers.
+    """
+
+    def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int,
+                 extra_dim: int = 0, low_precision: bool = False, own_features: bool = True):
+        super().__init__(token_dim, hidden, embed_dim, extra_dim)
+        if not own_features:
+            del self.token_mlp, self.merge
+        # bfloat16 autocast for this encoder's ops (``token_encoder_dtype="bfloat16"``):
+        # it does most of an update's work, memory-bound over N·T tokens; off by default.
+        self.low_precision = low_precision
+        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.out = mlp([hidden, out_dim], last_activation=True)
+
+    def forward(self, tokens, mask, token_embeddings, self_index, extra=None, features=None):
+        """tokens (N, T, F), mask (N, T) bool, token_embeddings (T, d_e) — the same
+        columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
+        or None, features: a callable like `TokenFeatures.forward` (default: this
+        encoder's own) → (N, out_dim)."""
+        if self.low_precision:
+            with torch.autocast(tokens.device.type, dtype=torch.bfloat16):
+                return self._encode(tokens, mask, token_embeddings, self_index, extra,
+                                    features).float()
+        return self._encode(tokens, mask, token_embeddings, self_index, extra, features)
+
+    def _encode(self, tokens, mask, token_embeddings, self_index, extra, features):
+        h = (features or super().forward)(tokens, token_embeddings, extra)
         rows = torch.arange(h.shape[0], device=h.device)
         own = h[rows, self_index]                                      # (N, h)
         # One attention layer read at the observer's own token: computing only that query
@@ -180,10 +223,10 @@ def mix_values(block_values, block_weights):
 
 class PolicyNet(nn.Module):
     def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
-                 num_blocks, block_hidden, low_precision=False):
+                 num_blocks, block_hidden, low_precision=False, own_features=True):
         super().__init__()
         self.encoder = TokenEncoder(token_dim, hidden, embed_dim, feature_dim, heads,
-                                    low_precision=low_precision)
+                                    low_precision=low_precision, own_features=own_features)
         self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, num_actions)
 
     def forward(self, tokens, mask, token_embeddings, self_index, block_weights):

@@ -53,11 +53,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         """Two optimizers per module, "policy" and "critic": each parameter in exactly one."""
         config = config or self.config
         module = self.module[module_id]
-        if module_id == SHARED_MODULE_ID:
-            groups = {"policy": list(module.policy.parameters()),
-                      "critic": module.critic_parameters()}
-        else:
-            groups = {n: module.own_parameters(n) for n in NETWORKS}
+        groups = {n: module.own_parameters(n) for n in NETWORKS}
         for name, params in groups.items():
             if not params:
                 continue
@@ -113,14 +109,26 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             sorted(slot_index[a] for a in allowed), dtype=torch.long)
         for module_id in self.module.keys():
             train = allowed is None or module_id in allowed
+            names = {id(p): n for n, p in self.module[module_id].named_parameters()}
             for _, p in self._optimizer_params(module_id):
-                p.requires_grad_(train)
+                p.requires_grad_(allowed is None or self.trains_in_phase(
+                    module_id, names[id(p)], allowed))
             if module_id == SHARED_MODULE_ID:
                 continue
             few_shot_rate = lr is not None and allowed is not None and train
             for _, optimizer in self.get_optimizers_for_module(module_id):
                 for group in optimizer.param_groups:
                     group["lr"] = lr if few_shot_rate else group["base_lr"]
+
+    def trains_in_phase(self, module_id: str, parameter_name: str, learning: set) -> bool:
+        """Whether a parameter trains during a few-shot phase in which the ``learning``
+        agents adapt. RoMA: exactly their own parameters (ID embeddings, selectors)."""
+        return module_id in learning
+
+    def start_join(self, agent_ids, reference_ids) -> None:
+        """New agents' modules were just built: set their start (RoMA: the mean of the
+        ``reference_ids`` agents' own parameters, `init_agent_modules`)."""
+        self.init_agent_modules(agent_ids, reference_ids)
 
     def frozen_module_ids(self) -> list[str]:
         """Modules none of whose parameters may train now."""

@@ -1,0 +1,3 @@
+from rllib_roma.algorithms.maac.maac import MAAC, MAACConfig
+
+__all__ = ["MAAC", "MAACConfig"]

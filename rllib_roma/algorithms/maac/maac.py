@@ -1,0 +1,97 @@
+"""MAAC (Iqbal & Sha, ICML 2019), the paper's second baseline (VI.C.1): `MAACConfig`.
+
+Actor-attention-critic: each agent has its own policy and its own critic encoders and
+head; one multi-head attention across agents is shared by all critics; soft actor-critic
+for discrete actions (`torch/maac_torch_learner.py`, `torch/maac_networks.py`).
+
+Settings (MAAC's reference code, shariqiqbal2810/MAAC `main.py`, unless noted):
+
+====================================  ===========  ===============================
+setting                               MAAC         here
+====================================  ===========  ===============================
+hidden_dim (policy and critic)        128          128
+num_heads (attention heads)           4            4
+actor_lr, critic_lr                   1e-3         1e-3
+tau                                   1e-3         1e-3
+gamma                                 0.99         0.99
+reward_scale (α = 1 / reward_scale)   100          100
+policy / attention regularization     1e-3         1e-3
+updates per cycle, batch              4 × 1024     4 × 1024 per 100 env steps (RoMA's
+                                      per 100      schedule, the same)
+replay                                1e6          1e6 joint rows (RoMA's replay)
+exploration                           samples of   samples of π (ε = 0)
+                                      π
+learning starts                       1024 rows    2500 rows (RoMA's schedule)
+input                                 flat obs     entity tokens × mask, flattened at
+                                                   the env's capacity (+ the mask)
+BatchNorm on inputs                   yes          no (runners and learners would keep
+                                                   different running statistics)
+====================================  ===========  ===============================
+
+Joins and leaves go through RoMA's API; a join is the paper's transfer
+(`transfer_on_join.py`): new encoders for all agents, the shared attention and the
+existing agents' heads reused and frozen for ``few_shot_episodes``, then everything trains.
+"""
+
+from __future__ import annotations
+
+from rllib_roma.algorithms.matd3_attention.matd3_attention import check_baseline_settings
+from rllib_roma.algorithms.roma.roma import ROMA_DEFAULTS, RoMA, RoMAConfig
+
+#: MAAC's own settings (on top of RoMA's names for what means the same).
+MAAC_DEFAULTS = dict(reward_scale=100.0, attention_regularization=1e-3, critic_grad_clip=10.0)
+#: RoMA settings MAAC does not have; a different value is refused.
+MAAC_FIXED = dict(use_id_embedding=False, ensemble_heads=False)
+
+
+class MAACConfig(RoMAConfig):
+    """Config for `MAAC`: `RoMAConfig`'s names and API with MAAC's defaults (table
+    above). RoMA's network sizes other than ``hidden_dim`` and ``num_heads`` and
+    ``gumbel_temperature`` do not apply."""
+
+    TRAINING_DEFAULTS = {**ROMA_DEFAULTS, **MAAC_DEFAULTS}
+
+    def __init__(self, algo_class=None):
+        super().__init__(algo_class=algo_class or MAAC)
+        for k, v in MAAC_FIXED.items():
+            setattr(self, k, v)
+        self.hidden_dim, self.num_heads = 128, 4
+        self.actor_lr = self.critic_lr = 1e-3
+        self.tau, self.policy_delay = 1e-3, 1
+        self.policy_regularization = 1e-3
+        self.exploration_initial_epsilon = self.exploration_final_epsilon = 0.0
+        self.new_agent_init = "random"
+        self.few_shot_lr = None
+        self.few_shot_actor_loss = "all"
+
+    def validate(self) -> None:
+        check_baseline_settings(self, "MAAC", MAAC_FIXED)
+        for name in MAAC_DEFAULTS:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or (
+                    name == "reward_scale" and v == 0):
+                raise ValueError(f"{name}={v!r} is not allowed; it must be a number "
+                                 f"{'> 0' if name == 'reward_scale' else '>= 0'}")
+        super().validate()
+
+    def module_classes(self):
+        from rllib_roma.algorithms.maac.torch.default_maac_torch_rl_module import (
+            MAACAgentModule,
+            MAACMultiRLModule,
+            MAACSharedModule,
+        )
+
+        return MAACSharedModule, MAACAgentModule, MAACMultiRLModule
+
+    def get_default_learner_class(self):
+        from rllib_roma.algorithms.maac.torch.maac_torch_learner import MAACTorchLearner
+
+        return MAACTorchLearner
+
+
+class MAAC(RoMA):
+    """Multi-actor-attention-critic on RoMA's replay, runners and join/leave API."""
+
+    @classmethod
+    def get_default_config(cls) -> MAACConfig:
+        return MAACConfig()
