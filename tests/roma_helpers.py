@@ -9,6 +9,22 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import roma_module_spec
 TINY = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
             value_feature_dim=8, block_hidden_dim=8)
 
+#: RoMA and the paper's baselines: the shared algorithm tests run over all three (as
+#: BenchMARL's tests run over its algorithm registry).
+ALGORITHMS = ("RoMA", "MATD3Attention", "MAAC")
+
+
+def config_class(name: str):
+    import rllib_roma
+
+    return getattr(rllib_roma, f"{name}Config")
+
+
+def algorithm_class(name: str):
+    import rllib_roma
+
+    return getattr(rllib_roma, name)
+
 
 def build_module(env="finding_home", env_config=None, inference_only=False, seed=0, **training):
     cfg = RoMAConfig().environment(env, env_config=env_config or {}).training(**training)
@@ -130,3 +146,32 @@ def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr
                 a.target[name].copy_(getattr(a, name))
     algo.dynamic_agents.push_weights()
     return loss.item()
+
+
+def snapshot(lrn):
+    """Every parameter and buffer of every module, and every optimizer's state."""
+    params = {(mid, n): t.detach().clone() for mid in lrn.module.keys()
+              for n, t in lrn.module[mid].state_dict().items() if n != "critic_update_count"}
+    optim = {}
+    for name, opt in ((f"{mid}_{n}", o) for mid in lrn.module.keys()
+                      for n, o in lrn.get_optimizers_for_module(mid)):
+        for i, st in enumerate(opt.state_dict()["state"].values()):
+            for k, v in st.items():
+                optim[(name, i, k)] = v.clone() if torch.is_tensor(v) else v
+    return params, optim
+
+
+def changed(before, after):
+    """Module ids with any parameter that differs between two snapshots."""
+    return sorted({mid for (mid, name) in before
+                   if (mid, name) in after and not torch.equal(before[(mid, name)],
+                                                               after[(mid, name)])})
+
+
+def train_until_learning(algo, iters=2):
+    result = None
+    while len(algo.replay) < algo.config.num_steps_sampled_before_learning_starts:
+        result = algo.train()
+    for _ in range(iters):
+        result = algo.train()
+    return result

@@ -1,11 +1,22 @@
 """Agents join and leave a running RoMA training (issue 4): modules, few-shot freeze,
-leaves, dropout, checkpoints, bad input, remote env runners and a remote learner."""
+leaves, dropout, checkpoints, bad input, remote env runners and a remote learner. Tests
+parametrized with ``algo`` run for RoMA and both baselines (their transfer on a join:
+tests/test_baselines.py)."""
 
 import numpy as np
 import pytest
 import torch
 from ray.rllib.callbacks.callbacks import RLlibCallback
-from roma_helpers import TINY, tune_two_iterations
+from roma_helpers import (
+    ALGORITHMS,
+    TINY,
+    algorithm_class,
+    changed,
+    config_class,
+    snapshot,
+    train_until_learning,
+    tune_two_iterations,
+)
 
 from rllib_roma import RoMA, RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
@@ -13,50 +24,27 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 
 
-def config(env_config=None, num_env_runners=0, **dynamic):
-    return (RoMAConfig().environment("finding_home", env_config=env_config or dict(FH))
+def config(env_config=None, num_env_runners=0, algo="RoMA", **dynamic):
+    # RoMA: "all_mean", the newcomer trains from its join on (the default "search" keeps it
+    # frozen while it tries options: tests/test_few_shot.py); the baselines' own default.
+    init = {"new_agent_init": "all_mean"} if algo == "RoMA" else {}
+    return (config_class(algo)().environment("finding_home", env_config=env_config or dict(FH))
             .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=2)
             .training(num_steps_sampled_before_learning_starts=100,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=2,
                       **TINY)
-            # "all_mean": the newcomer trains from its join on (the default "search"
-            # keeps it frozen while it tries options: tests/test_few_shot.py).
-            .dynamic_agents(**{"few_shot_episodes": 8, "new_agent_init": "all_mean",
-                               **dynamic})
+            .dynamic_agents(**{"few_shot_episodes": 8, **init, **dynamic})
             .debugging(seed=0))
+
+
+def learning_in_phase(algo, old, new):
+    """Modules with parameters that train in a few-shot phase after ``new`` joined
+    ``old``: RoMA the newcomers' own; a baseline also every agent's new encoders."""
+    return sorted(new) if algo == "RoMA" else sorted(old + new)
 
 
 def learner(algo):
     return algo.learner_group._learner
-
-
-def snapshot(lrn):
-    """Every parameter and buffer of every module, and every optimizer's state."""
-    params = {(mid, n): t.detach().clone() for mid in lrn.module.keys()
-              for n, t in lrn.module[mid].state_dict().items() if n != "critic_update_count"}
-    optim = {}
-    for name, opt in ((f"{mid}_{n}", o) for mid in lrn.module.keys()
-                      for n, o in lrn.get_optimizers_for_module(mid)):
-        for i, st in enumerate(opt.state_dict()["state"].values()):
-            for k, v in st.items():
-                optim[(name, i, k)] = v.clone() if torch.is_tensor(v) else v
-    return params, optim
-
-
-def changed(before, after):
-    """Module ids with any parameter that differs between two snapshots."""
-    return sorted({mid for (mid, name) in before
-                   if (mid, name) in after and not torch.equal(before[(mid, name)],
-                                                               after[(mid, name)])})
-
-
-def train_until_learning(algo, iters=2):
-    result = None
-    while len(algo.replay) < algo.config.num_steps_sampled_before_learning_starts:
-        result = algo.train()
-    for _ in range(iters):
-        result = algo.train()
-    return result
 
 
 def test_few_shot_freezes_all_but_the_new_agent_bitwise_then_everything_trains(ray_session):
@@ -141,26 +129,34 @@ class RecordAgentsWithoutModule(RLlibCallback):
         metrics_logger.log_value("agents_without_module", len(missing), reduce="sum")
 
 
-def _runner_embeddings(algo, aid):
+def _runner_states(algo):
     return algo.env_runner_group.foreach_env_runner(
-        lambda r: r.module[aid].policy_embedding.detach().numpy().copy()
-        if aid in r.module else None, local_env_runner=False)
+        lambda r: {m: {k: v.detach().clone() for k, v in r.module[m].state_dict().items()}
+                   for m in r.module.keys()}, local_env_runner=False)
 
 
+@pytest.mark.parametrize("algo", ALGORITHMS)
 @pytest.mark.parametrize("mid_episode", [False, True])
 def test_new_module_with_learner_weights_on_every_remote_runner_before_first_step(
-        ray_session, mid_episode):
-    algo = config(num_env_runners=2).callbacks(RecordAgentsWithoutModule).build_algo()
+        ray_session, mid_episode, algo):
+    algo = config(num_env_runners=2, algo=algo).callbacks(RecordAgentsWithoutModule) \
+        .build_algo()
     try:
         algo.train()
         ids = algo.add_agents("red", mid_episode=mid_episode)
-        learner_emb = learner(algo).module[ids[0]].policy_embedding.detach().numpy()
-        on_runners = _runner_embeddings(algo, ids[0])
+        on_runners = _runner_states(algo)
         assert len(on_runners) == 2
-        # Mean init on the learner differs from the runners' own random build, so equality
-        # shows the learner's weights were pushed (add_module's own sync is a no-op).
-        for emb in on_runners:
-            np.testing.assert_array_equal(emb, learner_emb)
+        # Every module on every runner holds the learner's weights, the new one included.
+        # RoMA's mean start and the baselines' new encoders (every agent's) differ from
+        # what the runners held or built, so equality shows the weights were pushed
+        # (add_module's own sync is a no-op).
+        lrn_module = learner(algo).module
+        for state in on_runners:
+            assert ids[0] in state
+            for mid, weights in state.items():
+                learner_state = lrn_module[mid].state_dict()
+                for k, v in weights.items():
+                    assert torch.equal(v, learner_state[k]), (mid, k)
         assert algo.config.env_config["members"] == ["green_0", "red_0", "red_1"]
         seen = set()
         for _ in range(3):
@@ -172,11 +168,12 @@ def test_new_module_with_learner_weights_on_every_remote_runner_before_first_ste
         algo.stop()
 
 
+@pytest.mark.parametrize("algo", ALGORITHMS)
 @pytest.mark.parametrize("mid_episode", [False, True])
 def test_leave_masks_the_slot_keeps_the_module_and_a_return_needs_no_few_shot(
-        ray_session, mid_episode):
+        ray_session, mid_episode, algo):
     # 30 env steps per env and iteration: iterations end in the middle of episodes.
-    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3}).training(
+    algo = config(env_config={"num_green": 2, "num_red": 1, "capacity": 3}, algo=algo).training(
         env_steps_per_cycle=60).build_algo()
     try:
         train_until_learning(algo, iters=1)
@@ -274,9 +271,10 @@ def test_dropout_soak_200_episodes(ray_session):
         algo.stop()
 
 
+@pytest.mark.parametrize("algo", ALGORITHMS)
 def test_checkpoint_in_the_middle_of_a_few_shot_phase_restores_the_phase(
-        ray_session, tmp_path):
-    algo = config().build_algo()
+        ray_session, tmp_path, algo):
+    name, algo = algo, config(algo=algo).build_algo()
     try:
         train_until_learning(algo, iters=0)
         algo.add_agents("green")
@@ -287,18 +285,20 @@ def test_checkpoint_in_the_middle_of_a_few_shot_phase_restores_the_phase(
         weights = snapshot(learner(algo))[0]
     finally:
         algo.stop()
-    restored = RoMA.from_checkpoint(path)
+    restored = algorithm_class(name).from_checkpoint(path)
     try:
         assert restored.dynamic_agents.metrics() == state
         lrn = learner(restored)
-        assert sorted(lrn.frozen_module_ids()) == [SHARED_MODULE_ID, "green_0", "red_0"]
+        learning = learning_in_phase(name, ["green_0", "red_0"], ["green_1"])
+        assert sorted(lrn.frozen_module_ids()) == sorted(
+            {SHARED_MODULE_ID, "green_0", "green_1", "red_0"} - set(learning))
         assert restored.config.env_config["members"] == ["green_0", "green_1", "red_0"]
         p0, _ = snapshot(lrn)
         assert changed(weights, p0) == []
         while len(restored.replay) < restored.config.num_steps_sampled_before_learning_starts:
             restored.train()           # the replay is not in checkpoints: refill first
         p1, _ = snapshot(lrn)
-        assert changed(p0, p1) in ([], ["green_1"])
+        assert changed(p0, p1) in ([], learning)
         assert restored.dynamic_agents.phase in ("few_shot", "fine_tune")
     finally:
         restored.stop()
@@ -365,8 +365,9 @@ def test_unknown_dynamic_agents_key():
         RoMAConfig().dynamic_agents(budget=3)
 
 
-def test_remote_learner_freezes_and_adds_modules(ray_session):
-    algo = config().learners(num_learners=1).build_algo()
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_remote_learner_freezes_and_adds_modules(ray_session, algo):
+    name, algo = algo, config(algo=algo).learners(num_learners=1).build_algo()
     try:
         train_until_learning(algo, iters=0)
 
@@ -382,7 +383,9 @@ def test_remote_learner_freezes_and_adds_modules(ray_session):
         assert all(torch.equal(before[k], after[k]) for k in before)
         frozen = algo.learner_group.foreach_learner(
             lambda lrn: sorted(lrn.frozen_module_ids())).result_or_errors[0].get()
-        assert frozen == [SHARED_MODULE_ID, "green_0", "red_0"]
+        assert frozen == sorted({SHARED_MODULE_ID, "green_0", "green_1", "red_0"}
+                                - set(learning_in_phase(name, ["green_0", "red_0"],
+                                                        ["green_1"])))
     finally:
         algo.stop()
 

@@ -1,8 +1,15 @@
-"""RoMA as an RLlib Algorithm: build, checkpoint, Tune, ablations and bad input."""
+"""RoMA and the baselines as RLlib Algorithms: build, checkpoint, Tune, ablations and bad
+input. Tests marked with ``algo`` run for RoMA, MATD3Attention and MAAC."""
 
 import numpy as np
 import pytest
-from roma_helpers import TINY, tune_two_iterations
+from roma_helpers import (
+    ALGORITHMS,
+    TINY,
+    algorithm_class,
+    config_class,
+    tune_two_iterations,
+)
 
 from rllib_roma import SHARED_MODULE_ID, RoMA, RoMAConfig
 from rllib_roma.evaluation import greedy_actions
@@ -11,8 +18,9 @@ FAST = dict(train_batch_size_per_learner=32, num_steps_sampled_before_learning_s
             env_steps_per_cycle=50, critic_updates_per_cycle=2, **TINY)
 
 
-def _config(**training):
-    return (RoMAConfig().environment("finding_home", env_config={"num_green": 2, "num_red": 2})
+def _config(algo="RoMA", **training):
+    return (config_class(algo)()
+            .environment("finding_home", env_config={"num_green": 2, "num_red": 2})
             .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
             .training(**{**FAST, **training}).debugging(seed=0))
 
@@ -25,21 +33,27 @@ def _obs(seed=5):
     return obs
 
 
-def test_policies_are_one_module_per_agent_plus_shared(ray_session):
-    algo = _config().build_algo()
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_policies_are_one_module_per_agent_plus_shared(ray_session, algo):
+    algo = _config(algo).build_algo()
     try:
         assert set(algo.config.policies) == {SHARED_MODULE_ID, "green_0", "green_1", "red_0",
                                             "red_1"}
         assert algo.config.policy_mapping_fn("red_1", None) == "red_1"
-        runner_module = algo.env_runner.module
-        assert not hasattr(runner_module[SHARED_MODULE_ID], "critics")   # inference-only
-        assert hasattr(algo.learner_group._learner.module[SHARED_MODULE_ID], "critics")
+        # Runners are inference-only: no critic and no target weights there.
+        for mid in algo.config.policies:
+            runner_keys = set(algo.env_runner.module[mid].state_dict())
+            learner_keys = set(algo.learner_group._learner.module[mid].state_dict())
+            assert not any("critic" in k or "target" in k for k in runner_keys), mid
+            assert any("critic" in k for k in learner_keys), mid
+            assert runner_keys < learner_keys
     finally:
         algo.stop()
 
 
-def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
-    algo = _config().build_algo()
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path, algo):
+    name, algo = algo, _config(algo).build_algo()
     try:
         for _ in range(3):
             algo.train()
@@ -50,8 +64,9 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
         path = algo.save_to_path(str(tmp_path / "ckpt"))
     finally:
         algo.stop()
-    restored = RoMA.from_checkpoint(path)
+    restored = algorithm_class(name).from_checkpoint(path)
     try:
+        assert type(restored) is algorithm_class(name)
         after = greedy_actions(restored.env_runner.module, obs)
         learner_after = greedy_actions(restored.learner_group._learner.module, obs)
         assert before == after == learner_after
@@ -62,18 +77,21 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path):
         restored.stop()
 
 
-@pytest.mark.parametrize("trainable", [RoMA, "RoMA"], ids=["class", "registered_name"])
-def test_tune_runs_roma(ray_session, tmp_path, trainable):
-    config = _config(num_steps_sampled_before_learning_starts=50)
+@pytest.mark.parametrize("algo,trainable", [("RoMA", RoMA), *((a, a) for a in ALGORITHMS)],
+                         ids=["RoMA-class", *(f"{a}-registered_name" for a in ALGORITHMS)])
+def test_tune_runs_each_algorithm(ray_session, tmp_path, algo, trainable):
+    config = _config(algo, num_steps_sampled_before_learning_starts=50)
     results = tune_two_iterations(trainable, config, tmp_path)
     assert not results.errors
     assert results[0].metrics["training_iteration"] == 2
+    assert np.isfinite(results[0].metrics["learners"][SHARED_MODULE_ID]["critic_loss"])
 
 
-def test_tune_finds_roma_by_its_registered_name():
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_tune_finds_each_algorithm_by_its_registered_name(algo):
     from ray.tune.registry import TRAINABLE_CLASS, _global_registry
 
-    assert _global_registry.get(TRAINABLE_CLASS, "RoMA") is RoMA
+    assert _global_registry.get(TRAINABLE_CLASS, algo) is algorithm_class(algo)
 
 
 @pytest.mark.parametrize("ablation", [{"use_id_embedding": False}, {"ensemble_heads": False}])
@@ -108,6 +126,34 @@ def test_ablations_build_and_train(ray_session, ablation):
 def test_bad_config_values(training, needle):
     with pytest.raises(ValueError) as err:
         _config(**training).validate()
+    assert needle in str(err.value)
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+@pytest.mark.parametrize("training,needle", [
+    ({"tau": 0.0}, "tau=0.0"),
+    ({"actor_lr": -1}, "actor_lr=-1"),
+    ({"train_batch_size_per_learner": 2048, "replay_capacity": 1000},
+     "train_batch_size_per_learner=2048 is larger than replay_capacity=1000"),
+])
+def test_bad_shared_config_values_in_every_algorithm(algo, training, needle):
+    with pytest.raises(ValueError) as err:
+        _config(algo, **training).validate()
+    assert needle in str(err.value)
+
+
+@pytest.mark.parametrize("algo,training,dynamic,needle", [
+    ("MATD3Attention", {"use_id_embedding": True}, {}, "use_id_embedding=True is not allowed "
+     "for MATD3Attention"),
+    ("MAAC", {"ensemble_heads": True}, {}, "ensemble_heads=True is not allowed for MAAC"),
+    ("MATD3Attention", {}, {"new_agent_init": "search"}, "new_agent_init='search' is not "
+     "allowed for MATD3Attention"),
+    ("MAAC", {"reward_scale": 0}, {}, "reward_scale=0 is not allowed"),
+    ("MAAC", {"attention_regularization": -1.0}, {}, "attention_regularization=-1.0"),
+])
+def test_bad_baseline_settings(algo, training, dynamic, needle):
+    with pytest.raises(ValueError) as err:
+        _config(algo, **training).dynamic_agents(**dynamic).validate()
     assert needle in str(err.value)
 
 
@@ -156,10 +202,11 @@ def test_mixed_predator_prey_trains_with_two_agent_types(ray_session):
         algo.stop()
 
 
-def test_remote_env_runner_gets_every_module_including_shared(ray_session):
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_remote_env_runner_gets_every_module_including_shared(ray_session, algo):
     import torch
 
-    algo = _config().env_runners(num_env_runners=1).build_algo()
+    algo = _config(algo).env_runners(num_env_runners=1).build_algo()
     try:
         for _ in range(3):
             algo.train()
