@@ -227,7 +227,8 @@ def run_algorithm(algo, args, out_path):
                   ["--sample-while-learning"] if args.sample_while_learning else []) + (
                   ["--lr", str(args.lr)] if args.lr is not None else []) + (
                   ["--tau", str(args.tau)] if args.tau is not None else [])
-    files = {k: out_path.with_name(f".part_{algo}_{k}.json") for k in parts}
+    # Named after --out too: runs sharing a results folder must not share part files.
+    files = {k: out_path.with_name(f".part_{out_path.stem}_{algo}_{k}.json") for k in parts}
     procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
                                   str(files[k])]) for k, v in parts.items()}
     for p_ in procs.values():

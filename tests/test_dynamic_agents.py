@@ -485,3 +485,33 @@ def test_join_example_runs_every_stage_and_prints_phase_and_roster(ray_session, 
                                                "red_0", "red_2", "red_3"]
     finally:
         algo.stop()
+
+
+@pytest.mark.parametrize("algo", ALGORITHMS)
+def test_frozen_parameters_have_requires_grad_false_and_stay_bitwise(ray_session, algo):
+    """The contract tools rely on, in all three algorithms: during a few-shot phase a
+    parameter that must not move has ``requires_grad == False`` on the learner, and it
+    does not move; the modules with trainable parameters are the documented ones."""
+    name, algo = algo, config(algo=algo).build_algo()
+    try:
+        train_until_learning(algo, iters=0)
+        algo.add_agents("green")
+        lrn = learner(algo)
+        p0, _ = snapshot(lrn)
+        algo.train()
+        p1, _ = snapshot(lrn)
+        trainable_modules = set()
+        for mid in lrn.module.keys():
+            for n, p in lrn.module[mid].named_parameters():
+                if n.startswith("target"):
+                    assert not p.requires_grad           # targets never train
+                    continue
+                if not p.requires_grad:
+                    assert torch.equal(p0[(mid, n)], p1[(mid, n)]), (mid, n)
+                else:
+                    trainable_modules.add(mid)
+        assert sorted(trainable_modules) == learning_in_phase(name, ["green_0", "red_0"],
+                                                              ["green_1"])
+        assert changed(p0, p1) == sorted(trainable_modules)
+    finally:
+        algo.stop()

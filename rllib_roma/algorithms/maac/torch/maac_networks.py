@@ -21,6 +21,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from rllib_roma.algorithms.roma.torch.roma_networks import mlp
+
 
 def flat_observation(tokens, mask, token_slot, num_tokens: int):
     """(..., T_c, F) tokens and (..., T_c) mask → (..., num_tokens·(F + 1)) flat vector:
@@ -36,12 +38,8 @@ def flat_observation(tokens, mask, token_slot, num_tokens: int):
 
 
 def leaky_mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2 or last_activation:
-            layers.append(nn.LeakyReLU())
-    return nn.Sequential(*layers)
+    """MAAC's MLPs: LeakyReLU between the layers."""
+    return mlp(sizes, last_activation, activation=nn.LeakyReLU)
 
 
 class SharedAttention(nn.Module):

@@ -95,13 +95,10 @@ class MAACTorchLearner(TransferOnJoinLearner, RoMATorchLearner):
                                                  torch.zeros_like(soft_value))
 
     def _policy_loss(self, tok, msk, token_slot, slot, valid):
-        """Agents whose policy terms count: every present agent (MAAC's transfer trains
-        every agent's new encoder), or in a few-shot phase with ``few_shot_actor_loss=
-        "own"`` only the learning ones."""
+        """MAAC's policy loss over the `acting_agents` (by default every present agent:
+        the transfer trains every agent's new encoder)."""
         m, cfg = self.module, self.config
-        own_terms = self._few_shot_slots is not None and cfg.few_shot_actor_loss == "own"
-        acting = valid & torch.isin(slot, self._few_shot_slots.to(slot.device)) \
-            if own_terms else valid
+        acting = self.acting_agents(slot, valid)
         if not acting.any():
             return None
         flat = valid.nonzero(as_tuple=True)

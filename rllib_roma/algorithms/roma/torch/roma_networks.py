@@ -42,12 +42,13 @@ from torch import nn
 from torch.nn import functional as F
 
 
-def mlp(sizes: list[int], last_activation: bool = False) -> nn.Sequential:
+def mlp(sizes: list[int], last_activation: bool = False,
+        activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2 or last_activation:
-            layers.append(nn.ReLU())
+            layers.append(activation())
     return nn.Sequential(*layers)
 
 

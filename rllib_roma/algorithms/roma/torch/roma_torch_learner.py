@@ -239,9 +239,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         the *frozen* old agents' policies toward what the frozen critic rates high.
         """
         m, cfg = self.module, self.config
-        own_terms = self._few_shot_slots is not None and cfg.few_shot_actor_loss == "own"
-        acting = valid & torch.isin(slot, self._few_shot_slots.to(slot.device)) \
-            if own_terms else valid
+        acting = self.acting_agents(slot, valid)
         if not acting.any():
             return None
         tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
@@ -261,6 +259,14 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         # MADDPG's regularizer on the raw network outputs (not on the mixture's log-probs,
         # which would pull every policy toward uniform).
         return -q_own[acting].mean() + cfg.policy_regularization * (raw ** 2).mean()
+
+    def acting_agents(self, slot, valid):
+        """(B, A) bool: the agents whose policy terms the actor loss counts — every present
+        agent, or in a few-shot phase with ``few_shot_actor_loss="own"`` only the
+        learning ones."""
+        if self._few_shot_slots is None or self.config.few_shot_actor_loss != "own":
+            return valid
+        return valid & torch.isin(slot, self._few_shot_slots.to(slot.device))
 
     def _rewards(self, rewards, slot, valid):
         """``reward_mode``: each agent's own reward, its team's mean, or the global mean."""
