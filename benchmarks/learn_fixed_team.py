@@ -255,9 +255,11 @@ SETTINGS = {
     "RoMA": "RoMAConfig defaults (paper VI.B): replay 1e6, batch 1024, 4 critic updates per "
             "100 env steps, policy/targets every 2nd, tau 0.01, gamma 0.99, lr 1e-3",
     "MATD3Attention": "MATD3AttentionConfig defaults: RoMA's MATD3 settings and extractors, "
-                      "per-agent encoders and heads, no ID embeddings, no ensemble",
-    "MAAC": "MAACConfig defaults (MAAC main.py): hidden 128, 4 heads, lr 1e-3, tau 1e-3, "
-            "reward_scale 100, every update steps policies; RoMA's replay and schedule",
+                      "per-agent encoders and heads, no ID embeddings, no ensemble, "
+                      "lr 3e-3 (sweep)",
+    "MAAC": "MAACConfig defaults (MAAC main.py): hidden 128, 4 heads, lr 1e-3, tau 1e-2 "
+            "(sweep; MAAC: 1e-3), reward_scale 100, every update steps policies; RoMA's "
+            "replay and schedule",
 }
 
 

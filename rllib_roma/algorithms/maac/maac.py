@@ -12,7 +12,7 @@ setting                               MAAC         here
 hidden_dim (policy and critic)        128          128
 num_heads (attention heads)           4            4
 actor_lr, critic_lr                   1e-3         1e-3
-tau                                   1e-3         1e-3
+tau                                   1e-3         1e-2 (the sweep's best)
 gamma                                 0.99         0.99
 reward_scale (α = 1 / reward_scale)   100          100
 policy / attention regularization     1e-3         1e-3
@@ -57,7 +57,10 @@ class MAACConfig(RoMAConfig):
             setattr(self, k, v)
         self.hidden_dim, self.num_heads = 128, 4
         self.actor_lr = self.critic_lr = 1e-3
-        self.tau, self.policy_delay = 1e-3, 1
+        # tau: the parity sweep's best (benchmarks/sweep_baselines.sh, Finding Home 2g2r,
+        # seed 0: episodes to 0.8 at 1e-3 / 3e-3 / 1e-2 / 3e-2: 2000 / 1252 / 752 / 752,
+        # final 0.92 / 1.11 / 1.20 / 1.15); MAAC's own is 1e-3.
+        self.tau, self.policy_delay = 1e-2, 1
         self.policy_regularization = 1e-3
         self.exploration_initial_epsilon = self.exploration_final_epsilon = 0.0
         self.new_agent_init = "random"

@@ -28,7 +28,8 @@ MATD3_ATTENTION_FIXED = dict(use_id_embedding=False, ensemble_heads=False)
 
 class MATD3AttentionConfig(RoMAConfig):
     """Config for `MATD3Attention`: `RoMAConfig`'s settings, names and defaults, except
-    the fixed architecture above and the join defaults of the paper's transfer
+    the fixed architecture above, ``actor_lr = critic_lr = 3e-3`` (its sweep's best) and
+    the join defaults of the paper's transfer
     (``new_agent_init="random"``: a new agent's head starts fresh; ``few_shot_lr=None``:
     the actor/critic rates; ``few_shot_actor_loss="all"``: every agent's new encoder
     learns from its own policy term)."""
@@ -39,6 +40,10 @@ class MATD3AttentionConfig(RoMAConfig):
         super().__init__(algo_class=algo_class or MATD3Attention)
         for k, v in MATD3_ATTENTION_FIXED.items():
             setattr(self, k, v)
+        # The parity sweep's best (benchmarks/sweep_baselines.sh, Finding Home 2g2r, seed 0:
+        # episodes to 0.8 at lr 3e-4 / 1e-3 / 3e-3 / 1e-2: 1500 / 1252 / 1000 / 1000, final
+        # 1.15 / 1.17 / 1.16 / 1.10); RoMA keeps the paper's 1e-3.
+        self.actor_lr = self.critic_lr = 3e-3
         self.new_agent_init = "random"
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
