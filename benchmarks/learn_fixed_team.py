@@ -266,7 +266,8 @@ SETTINGS = {
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=30_000)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2],
+                   help="Finding Home seeds (none: only the Predator-Prey run)")
     p.add_argument("--eval-every", type=int, default=500, help="episodes")
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--pp-episodes", type=int, default=30_000)
