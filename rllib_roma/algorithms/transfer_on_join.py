@@ -39,9 +39,10 @@ class TransferOnJoinLearner:
             module = self.module[module_id]
             for name in module.ENCODERS:
                 if hasattr(module, name):
-                    self._rebuild(module, name)
+                    self._rebuild(module_id, name)
 
-    def _rebuild(self, module, name: str) -> None:
+    def _rebuild(self, module_id: str, name: str) -> None:
+        module = self.module[module_id]
         encoder = getattr(module, name)
         for layer in encoder.modules():
             if isinstance(layer, nn.Linear):
@@ -50,10 +51,7 @@ class TransferOnJoinLearner:
         if target is not None:
             target.load_state_dict(encoder.state_dict())
         fresh = {id(p) for p in encoder.parameters()}
-        for _, optimizer in self.get_optimizers_for_module(self._module_id_of(module)):
+        for _, optimizer in self.get_optimizers_for_module(module_id):
             for p in list(optimizer.state):
                 if id(p) in fresh:
                     del optimizer.state[p]          # a new encoder has no Adam history
-
-    def _module_id_of(self, module) -> str:
-        return next(m for m in self.module.keys() if self.module[m] is module)
