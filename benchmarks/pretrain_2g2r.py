@@ -1,12 +1,16 @@
 """Stage 1 of the adaptation benchmark: train Finding Home 2g2r models, one per seed.
 
     python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000
+    python benchmarks/pretrain_2g2r.py --algo MATD3Attention --seeds 0 1 2   # baselines' models
+    python benchmarks/pretrain_2g2r.py --algo MAAC --seeds 0 1 2
 
 Same settings as the fixed-team benchmark (`learn_fixed_team.py`: RoMAConfig defaults, 4
 envs per runner). Saves each seed's learner module weights (numpy state of every module,
 ``__shared__`` included) to ``benchmarks/results/.pretrained/2g2r_seed<s>.pkl``
 (gitignored: a weight dump is an artifact, not a result) and the seed's greedy normalized
-score to ``benchmarks/results/pretrain_2g2r.json``. Weights rather than a full checkpoint:
+score to ``benchmarks/results/pretrain_2g2r.json`` (baselines: ``2g2r_<algo>_seed<s>.pkl``,
+``pretrain_2g2r_<algo>.json``). Every ``--eval-every`` episodes the greedy score is recorded
+(the curve shows whether the model has plateaued). Weights rather than a full checkpoint:
 the adaptation runs rebuild the algorithm with their own settings and load these.
 """
 
@@ -29,35 +33,57 @@ PRETRAINED = RESULTS / ".pretrained"
 FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
 
 
-def weights_path(seed: int, tag: str = "") -> Path:
-    return PRETRAINED / f"2g2r{tag}_seed{seed}.pkl"
+ALGOS = ("RoMA", "MATD3Attention", "MAAC")
+
+
+def weights_path(seed: int, tag: str = "", algo: str = "RoMA") -> Path:
+    name = "" if algo == "RoMA" else f"_{algo}"
+    return PRETRAINED / f"2g2r{name}{tag}_seed{seed}.pkl"
+
+
+def config_class(algo: str):
+    import rllib_roma
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo {algo!r} unknown; allowed: {ALGOS}")
+    return getattr(rllib_roma, f"{algo}Config")
 
 
 def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
-             tag: str = "") -> dict:
-    from rllib_roma import RoMAConfig
+             tag: str = "", algo_name: str = "RoMA", eval_every: int = 500) -> dict:
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
-    algo = (RoMAConfig().environment("finding_home", env_config=FH_2G2R)
+    training = {"selector_lr": selector_lr} if selector_lr is not None else {}
+    algo = (config_class(algo_name)().environment("finding_home", env_config=FH_2G2R)
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .training(selector_lr=selector_lr)
+            .training(**training)
             .debugging(seed=seed)).build_algo()
-    t0, done = time.perf_counter(), 0
+    module = algo.learner_group._learner.module
+
+    def score(n):
+        ev = evaluate(module, "finding_home", FH_2G2R, episodes=n)
+        return ev, normalized_score("finding_home", "2g2r", ev["team_return"]["green"])
+
+    t0, done, curve, next_eval = time.perf_counter(), 0, [], eval_every
     while done < episodes:
         result = algo.train()
         done = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
-        if result["training_iteration"] % 50 == 0:
-            print(f"[pretrain seed {seed}] episodes {done}", flush=True)
-    module = algo.learner_group._learner.module
-    ev = evaluate(module, "finding_home", FH_2G2R, episodes=20)
-    score = normalized_score("finding_home", "2g2r", ev["team_return"]["green"])
+        if done >= next_eval and done < episodes:
+            curve.append({"episodes": done, "normalized_score": score(20)[1]})
+            print(f"[pretrain {algo_name} seed {seed}] episodes {done} score "
+                  f"{curve[-1]['normalized_score']:.3f}", flush=True)
+            next_eval += eval_every
+    train_seconds = time.perf_counter() - t0
+    ev, score = score(20)
+    curve.append({"episodes": done, "normalized_score": score})
     state = algo.learner_group.get_state(components="learner/rl_module")
     PRETRAINED.mkdir(parents=True, exist_ok=True)
-    weights_path(seed, tag).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
-    out = {"episodes": done, "train_seconds": round(time.perf_counter() - t0, 1),
-           "greedy_team_return": ev["team_return"]["green"], "normalized_score": score}
-    print(f"[pretrain seed {seed}] {out}", flush=True)
+    weights_path(seed, tag, algo_name).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
+    out = {"episodes": done, "train_seconds": round(train_seconds, 1),
+           "greedy_team_return": ev["team_return"]["green"], "normalized_score": score,
+           "curve": curve}
+    print(f"[pretrain {algo_name} seed {seed}] {out}", flush=True)
     algo.stop()
     return out
 
@@ -69,6 +95,9 @@ def main(argv=None):
     p.add_argument("--selector-lr", type=float, default=None,
                    help="RoMAConfig selector_lr (default: actor_lr / critic_lr)")
     p.add_argument("--tag", default="", help="weights file and JSON name suffix, e.g. _sel")
+    p.add_argument("--algo", default="RoMA", choices=ALGOS)
+    p.add_argument("--eval-every", type=int, default=500,
+                   help="episodes between greedy evaluations (20 episodes) of the curve")
     args = p.parse_args(argv)
     import ray
     import torch
@@ -77,14 +106,16 @@ def main(argv=None):
 
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
-    path = RESULTS / f"pretrain_2g2r{args.tag}.json"
+    name = "" if args.algo == "RoMA" else f"_{args.algo}"
+    path = RESULTS / f"pretrain_2g2r{name}{args.tag}.json"
     for seed in args.seeds:
-        result = pretrain(seed, args.episodes, selector_lr=args.selector_lr, tag=args.tag)
+        result = pretrain(seed, args.episodes, selector_lr=args.selector_lr, tag=args.tag,
+                          algo_name=args.algo, eval_every=args.eval_every)
         # Read-merge-write per seed: several processes may pretrain different seeds.
         out = json.loads(path.read_text()) if path.exists() else {}
         if out.get("episodes") != args.episodes:
             out = {"seeds": {}}
-        out.update({**base_metadata(), "episodes": args.episodes,
+        out.update({**base_metadata(), "episodes": args.episodes, "algo": args.algo,
                     "selector_lr": args.selector_lr})
         out["seeds"][str(seed)] = result
         path.write_text(json.dumps(out, indent=1))

@@ -43,38 +43,65 @@ def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: 
 
     ``controller(env, agent_id)`` → one of `CONTROLLERS` (default: "module" for all).
     Random actions are drawn from a generator seeded per episode, so two calls with the
-    same seeds see the same random actions. Returns {"team_return": {team: [per
-    episode]}, "touches": [per episode]}.
+    same seeds see the same random actions. The episodes run side by side, one env each,
+    so that every step is one batched forward pass of the module for all of them (the
+    result is the same as playing them one after another). Returns {"team_return":
+    {team: [per episode]}, "touches": [per episode]}.
     """
-    env = make_env(env_name, **env_config)
     controller = controller or (lambda env, aid: "module")
-    totals = {t: [] for t in env.TEAMS}
-    touches = []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        rng = np.random.default_rng(seed + ep)
-        ret = dict.fromkeys(env.TEAMS, 0.0)
-        n_touch = 0
-        while env.agents:
-            acting = [a for a in obs if a in env._in_physics]
-            kind = {a: controller(env, a) for a in acting}
-            bad = {a: k for a, k in kind.items() if k not in CONTROLLERS}
+    envs = [make_env(env_name, **env_config) for _ in range(episodes)]
+    rngs = [np.random.default_rng(seed + ep) for ep in range(episodes)]
+    obs = [env.reset(seed=seed + ep)[0] for ep, env in enumerate(envs)]
+    teams = envs[0].TEAMS if envs else make_env(env_name, **env_config).TEAMS
+    ret = [dict.fromkeys(teams, 0.0) for _ in envs]
+    touches = [0] * episodes
+    while True:
+        running = [i for i, env in enumerate(envs) if env.agents]
+        if not running:
+            break
+        kinds, learned = {}, {}
+        for i in running:
+            acting = [a for a in obs[i] if a in envs[i]._in_physics]
+            kinds[i] = {a: controller(envs[i], a) for a in acting}
+            bad = {a: k for a, k in kinds[i].items() if k not in CONTROLLERS}
             if bad:
                 raise ValueError(f"controller gave {bad}; allowed: {list(CONTROLLERS)}")
-            learned = {a: obs[a] for a in acting if kind[a] == "module"}
-            actions = greedy_actions(module, learned) if learned else {}
+            learned[i] = {a: obs[i][a] for a in acting if kinds[i][a] == "module"}
+        greedy = _batched_greedy_actions(module, learned)
+        for i in running:
+            env, kind, actions = envs[i], kinds[i], greedy.get(i, {})
             if "scripted" in kind.values():
                 actions.update({a: x for a, x in scripted_actions(env).items()
                                 if kind.get(a) == "scripted"})
-            for a in acting:
+            for a in kind:
                 if kind[a] == "random":
-                    actions[a] = int(rng.integers(env.action_space(a).n))
-            obs, rewards, _, _, infos = env.step(actions)
-            n_touch += add_team_rewards(env, rewards, infos, ret)
-        for t in env.TEAMS:
-            totals[t].append(ret[t])
-        touches.append(n_touch)
-    return {"team_return": totals, "touches": touches}
+                    actions[a] = int(rngs[i].integers(env.action_space(a).n))
+            obs[i], rewards, _, _, infos = env.step(actions)
+            touches[i] += add_team_rewards(env, rewards, infos, ret[i])
+    return {"team_return": {t: [r[t] for r in ret] for t in teams}, "touches": touches}
+
+
+def _batched_greedy_actions(module, obs_by_env: dict) -> dict:
+    """`greedy_actions` for many envs at once: {env index: {agent: obs}} → {env index:
+    {agent: action}}, one forward pass with each agent's rows stacked."""
+    rows = {}
+    for i, obs in obs_by_env.items():
+        for aid, o in obs.items():
+            if aid in module:
+                rows.setdefault(aid, []).append((i, o))
+    if not rows:
+        return {}
+    batch = {aid: {Columns.OBS: {k: torch.as_tensor(np.stack([o[k] for _, o in items]))
+                                 for k in items[0][1]}}
+             for aid, items in rows.items()}
+    with torch.no_grad():
+        out = module.forward_inference(batch)
+    actions = {}
+    for aid, items in rows.items():
+        acts = out[aid][Columns.ACTIONS]
+        for (i, _), a in zip(items, acts, strict=True):
+            actions.setdefault(i, {})[aid] = int(a)
+    return actions
 
 
 def evaluate(module, env_name: str, env_config: dict, episodes: int = 20, seed: int = 10_000,

@@ -22,26 +22,29 @@ class ScriptedModule:
     """Stands in for a trained module: every agent it is asked about plays the scripted
     policy, except ``random_agents``, which act uniformly at random, drawn exactly as
     `play_episodes` draws for its "random" controller (one generator per episode, seeded
-    ``seed + episode``, agents in slot order)."""
+    ``seed + episode``, agents in acting order). `play_episodes` steps its ``episodes``
+    envs side by side and asks for every running env's rows at once, in env order."""
 
-    def __init__(self, envs, random_agents=(), seed=10_000):
-        self.envs, self.random_agents, self.seed = envs, set(random_agents), seed
-        self._env, self._episode, self.rng = None, -1, None
+    def __init__(self, envs, episodes, random_agents=(), seed=10_000):
+        self.envs, self.episodes = envs, episodes
+        self.random_agents, self.seed, self.rngs = set(random_agents), seed, {}
 
     def __contains__(self, agent_id):
         return True
 
     def forward_inference(self, batch):
-        env = self.envs[-1]
-        if env is not self._env:
-            self._env, self._episode = env, -1
-        if env.steps == 0:                                  # a new episode
-            self._episode += 1
-            self.rng = np.random.default_rng(self.seed + self._episode)
-        scripted = scripted_actions(env)
-        return {a: {"actions": torch.tensor([int(self.rng.integers(5))
-                                             if a in self.random_agents else scripted[a]])}
-                for a in batch}
+        actions = {a: [] for a in batch}
+        for episode, env in enumerate(self.envs[-self.episodes:]):   # this call's envs
+            if not env.agents:
+                continue
+            rng = self.rngs.setdefault(id(env), np.random.default_rng(self.seed + episode))
+            scripted = scripted_actions(env)
+            for a in [a for a in env.agents if a in env._in_physics and a in batch]:
+                actions[a].append(int(rng.integers(5)) if a in self.random_agents
+                                  else scripted[a])
+        for a, rows in actions.items():
+            assert len(rows) == len(batch[a]["obs"]["tokens"]), "rows out of env order"
+        return {a: {"actions": torch.tensor(rows)} for a, rows in actions.items()}
 
 
 @pytest.fixture
@@ -59,8 +62,8 @@ def recorded_envs(monkeypatch):
 
 def test_newcomer_score_is_one_for_scripted_newcomers(recorded_envs):
     env_config = {"num_green": 2, "num_red": 2}
-    out = evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home", env_config,
-                                    ["green_1", "red_1"], episodes=10)
+    out = evaluation.newcomer_score(ScriptedModule(recorded_envs, 10), "finding_home",
+                                    env_config, ["green_1", "red_1"], episodes=10)
     assert out["returns"]["module"] == pytest.approx(out["returns"]["scripted"])
     assert out["score"] == pytest.approx(1.0)
     assert out["returns"]["random"] < out["returns"]["scripted"] - 5
@@ -68,7 +71,7 @@ def test_newcomer_score_is_one_for_scripted_newcomers(recorded_envs):
 
 def test_newcomer_score_is_zero_for_random_newcomers(recorded_envs):
     env_config = {"num_green": 2, "num_red": 2}
-    module = ScriptedModule(recorded_envs, random_agents=["green_1", "red_1"])
+    module = ScriptedModule(recorded_envs, 40, random_agents=["green_1", "red_1"])
     out = evaluation.newcomer_score(module, "finding_home", env_config, ["green_1", "red_1"],
                                     episodes=40)
     assert out["returns"]["module"] == pytest.approx(out["returns"]["random"])
@@ -77,11 +80,33 @@ def test_newcomer_score_is_zero_for_random_newcomers(recorded_envs):
 
 def test_newcomer_score_rejects_agents_that_are_not_present(recorded_envs):
     with pytest.raises(ValueError, match=r"newcomers \['green_5'\].*not present"):
-        evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home",
+        evaluation.newcomer_score(ScriptedModule(recorded_envs, 1), "finding_home",
                                   {"num_green": 2, "num_red": 2}, ["green_5"], episodes=1)
     with pytest.raises(ValueError, match="non-empty"):
-        evaluation.newcomer_score(ScriptedModule(recorded_envs), "finding_home",
+        evaluation.newcomer_score(ScriptedModule(recorded_envs, 1), "finding_home",
                                   {"num_green": 2, "num_red": 2}, [], episodes=1)
+
+
+def test_episodes_side_by_side_play_as_one_after_another(ray_session):
+    """`play_episodes` batches its episodes' module actions in one forward pass per step;
+    the returns and touches are those of playing the seeds one at a time."""
+    algo = config({"num_green": 2, "num_red": 2, "capacity": 4}).build_algo()
+    try:
+        module = algo.learner_group._learner.module
+        env_config = {**algo.config.env_config, "members": algo.dynamic_agents.members}
+
+        def kinds(env, a):
+            return {"green_1": "random", "red_1": "scripted"}.get(a, "module")
+
+        together = evaluation.play_episodes(module, "finding_home", env_config, 6, 500, kinds)
+        alone = [evaluation.play_episodes(module, "finding_home", env_config, 1, 500 + i,
+                                          kinds) for i in range(6)]
+        for team, returns in together["team_return"].items():
+            assert returns == [a["team_return"][team][0] for a in alone]
+        assert together["touches"] == [a["touches"][0] for a in alone]
+        assert len(set(together["team_return"]["green"])) > 1     # six different episodes
+    finally:
+        algo.stop()
 
 
 # ---------------------------------------------------------------------------- replay rows
