@@ -33,7 +33,16 @@ PRETRAINED = RESULTS / ".pretrained"
 FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
 
 
-ALGOS = ("RoMA", "MATD3Attention", "MAAC")
+#: model name -> (config class in `rllib_roma`, training settings): the algorithms, and
+#: the paper's two ablations of RoMA (Fig. 6).
+MODELS = {
+    "RoMA": ("RoMAConfig", {}),
+    "MATD3Attention": ("MATD3AttentionConfig", {}),
+    "MAAC": ("MAACConfig", {}),
+    "RoMANoEmbedding": ("RoMAConfig", {"use_id_embedding": False}),
+    "RoMANoEnsembleHeads": ("RoMAConfig", {"ensemble_heads": False}),
+}
+ALGOS = tuple(MODELS)
 
 
 def weights_path(seed: int, tag: str = "", algo: str = "RoMA") -> Path:
@@ -41,12 +50,14 @@ def weights_path(seed: int, tag: str = "", algo: str = "RoMA") -> Path:
     return PRETRAINED / f"2g2r{name}{tag}_seed{seed}.pkl"
 
 
-def config_class(algo: str):
+def model_config(algo: str):
+    """A fresh config of the model ``algo`` (a key of `MODELS`), with its settings."""
     import rllib_roma
 
-    if algo not in ALGOS:
+    if algo not in MODELS:
         raise ValueError(f"algo {algo!r} unknown; allowed: {ALGOS}")
-    return getattr(rllib_roma, f"{algo}Config")
+    cls, training = MODELS[algo]
+    return getattr(rllib_roma, cls)().training(**training)
 
 
 def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
@@ -55,7 +66,7 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
     from rllib_roma.evaluation import evaluate
 
     training = {"selector_lr": selector_lr} if selector_lr is not None else {}
-    algo = (config_class(algo_name)().environment("finding_home", env_config=FH_2G2R)
+    algo = (model_config(algo_name).environment("finding_home", env_config=FH_2G2R)
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
             .training(**training)
             .debugging(seed=seed)).build_algo()

@@ -1,0 +1,268 @@
+"""Reproduce the paper's experiments against fixed, absolute targets (docs/reproduction.md).
+
+    python benchmarks/reproduce.py fig4a_3g3r            # one experiment
+    python benchmarks/reproduce.py --all                 # every experiment, in order
+    python benchmarks/reproduce.py --summarize-only      # tables, verdicts, PNGs again
+
+Needs the 2g2r models (`benchmarks/pretrain_2g2r.py --algo A --seeds ...`: RoMA for every
+join, MATD3Attention / MAAC for their transfer runs, RoMANoEmbedding / RoMANoEnsembleHeads
+for Fig. 6); it names the missing command otherwise.
+
+Rules (the issue's, written out in docs/reproduction.md):
+* joins are judged on the **newcomer score**; the target is 0.9 × the seed's old-agent
+  level (its pretrained RoMA model, green_0 and red_0 switched, before the join), fixed per
+  seed for every method; the leave on the team score at 2g1r, target 0.9 × the seed's
+  team score at 2g2r before the leave;
+* every method runs to its target (confirmed on other seeds) or to its cap: RoMA's own
+  methods to ``--roma-cap``; the others to ≥ 10× the episodes the slowest RoMA method
+  needed (max over seeds), and never less than ``--min-cap``; a capped figure is a lower
+  bound;
+* evaluation every ``--eval-every`` (≤ 50) episodes, greedy, fixed seeds;
+* each finished run is written to ``benchmarks/results/reproduction.json`` at once; a run
+  that is there is not run again (a stopped command continues where it ended).
+
+Runs go in ``--parallel`` processes (one torch thread, one Ray CPU each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from reproduce_report import finish  # noqa: E402
+from run_metadata import base_metadata  # noqa: E402
+from worker_process import run_worker  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+OUT = RESULTS / "reproduction.json"
+
+#: experiment -> what it runs. "roma": RoMA's methods (they set the cap); "others": the
+#: methods held to the cap; "sizes": the team sizes after the change.
+EXPERIMENTS = {
+    "fig4a_3g3r": {"kind": "join", "sizes": ["3g3r"],
+                   "roma": ["few_shot", "few_shot_fine_tune"],
+                   "others": ["matd3_attention", "maac", "scratch"]},
+    "fig4a_4g4r": {"kind": "join", "sizes": ["4g4r"],
+                   "roma": ["few_shot", "few_shot_fine_tune"],
+                   "others": ["matd3_attention", "maac", "scratch"]},
+    "fig4b": {"kind": "leave", "sizes": ["2g1r"], "roma": ["roma"], "others": ["scratch"]},
+    "fig5": {"kind": "join", "sizes": ["5g5r", "6g6r", "7g7r", "8g8r"],
+             "roma": ["few_shot"], "others": ["matd3_attention"]},
+    "fig6": {"kind": "join", "sizes": ["3g3r", "4g4r"], "roma": ["few_shot"],
+             "others": ["no_embedding", "no_ensemble_heads"]},
+    # Fig. 7 is read off the Few-Shot runs of Fig. 4a (their selectors after few-shot).
+    "fig7": {"kind": "derived", "from": ["fig4a_3g3r", "fig4a_4g4r"]},
+}
+
+
+# ---------------------------------------------------------------------------- caps
+def cap_for_others(entry: dict, size: str, args) -> int | None:
+    """≥ 10× the episodes the slowest RoMA method needed at ``size`` (a capped RoMA run
+    counts with its cap), never below ``--min-cap``; None while RoMA runs are missing."""
+    spec = EXPERIMENTS[entry["name"]]
+    needed = []
+    for m in spec["roma"]:
+        runs = entry["runs"].get(size, {}).get(m, {})
+        if any(str(s) not in runs for s in args.seeds):
+            return None
+        needed += [r["episodes_to_target"] if r["episodes_to_target"] is not None
+                   else r["cap"] for r in runs.values()]
+    slowest = max(max(needed), args.eval_every)
+    cap = max(10 * slowest, args.min_cap)
+    return int(math.ceil(cap / args.eval_every) * args.eval_every)
+
+
+def same_as_few_shot(entry, size, seed) -> dict | None:
+    """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
+    same seed, the same settings and the same frozen set until then. Where Few-Shot reached
+    the target before 1000 episodes, that run is Few-Shot + Fine-Tune's as well."""
+    from reproduce_runs import FINE_TUNE_AFTER
+
+    run = entry["runs"].get(size, {}).get("few_shot", {}).get(str(seed))
+    if run and run["episodes_to_target"] is not None \
+            and run["episodes_to_target"] < FINE_TUNE_AFTER:
+        return {**{k: v for k, v in run.items() if k not in ("selectors",)},
+                "same_as": "few_shot"}
+    return None
+
+
+# ---------------------------------------------------------------------------- worker
+def worker(args):
+    import ray
+    import torch
+    from reproduce_runs import join_run, leave_run, old_agent_level
+
+    import rllib_roma  # noqa: F401
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    kind, method = args.worker.split(":")
+    if kind == "level":
+        out = old_agent_level(args.worker_seed, args)
+    elif kind == "leave":
+        out = leave_run(method, args.worker_seed, args.target, args.cap, args)
+    else:
+        out = join_run(method, args.worker_size, args.worker_seed, args.target, args.cap, args)
+    Path(args.out).write_text(json.dumps(out))
+
+
+# ---------------------------------------------------------------------------- driver
+class Driver:
+    """Runs an experiment's missing runs and keeps the JSON up to date."""
+
+    def __init__(self, args, path: Path):
+        self.args, self.path = args, path
+        self.doc = json.loads(path.read_text()) if path.exists() else {}
+        self.doc.setdefault("targets", {})
+        self.doc.setdefault("experiments", {})
+        self.common = [str(x) for x in (
+            "--eval-every", args.eval_every, "--eval-episodes", args.eval_episodes,
+            "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
+            "--leave-min-episodes", args.leave_min_episodes)]
+        self.settings = {k: getattr(args, k) for k in (
+            "eval_every", "eval_episodes", "confirm_episodes", "num_envs", "roma_cap",
+            "min_cap", "leave_min_episodes")}
+        old = self.doc.get("settings")
+        if old and {k: old.get(k) for k in ("eval_every", "eval_episodes",
+                                            "confirm_episodes")} != \
+                {k: self.settings[k] for k in ("eval_every", "eval_episodes",
+                                               "confirm_episodes")}:
+            raise SystemExit(f"{path} holds runs measured with other settings ({old}); "
+                             "use another --out")
+        self.doc["settings"] = self.settings
+
+    def save(self):
+        self.path.write_text(json.dumps(self.doc, indent=1))
+
+    def pool_map(self, fn, jobs):
+        with ThreadPoolExecutor(self.args.parallel) as pool:
+            list(pool.map(fn, jobs))
+
+    def run(self, kind, method, seed, size=None, target=None, cap=None) -> dict:
+        extra = ["--target", repr(target), "--cap", str(cap)] if target is not None else []
+        return run_worker(__file__, "reproduce", f"{kind}:{method}", size, seed,
+                          self.common + extra)
+
+    def targets(self):
+        """Per seed: the old-agent level of its pretrained RoMA model (join targets)."""
+        todo = [s for s in self.args.seeds if str(s) not in self.doc["targets"]]
+
+        def one(seed):
+            level = self.run("level", "old", seed)
+            self.doc["targets"][str(seed)] = {
+                "old_agent_level": level["eval"]["newcomer_score"],
+                "old_agent_level_confirm_seeds": level["confirm_seeds"]["newcomer_score"],
+                "join_target": 0.9 * level["eval"]["newcomer_score"],
+                "team_score_2g2r": level["eval"]["team_score"],
+                "leave_target": 0.9 * level["eval"]["team_score"], "measures": level}
+            self.save()
+        self.pool_map(one, todo)
+
+    def jobs(self, name, stage) -> list[tuple]:
+        """(name, size, method, seed, cap) of the runs of ``stage`` ("roma" or "others")
+        that ``name`` still misses."""
+        spec = EXPERIMENTS[name]
+        entry = self.doc["experiments"].setdefault(name, {"name": name, "runs": {}})
+        entry.update({"seeds": sorted(set(entry.get("seeds", [])) | set(self.args.seeds)),
+                      "spec": spec})
+        if spec["kind"] == "derived":
+            return []
+        jobs = []
+        for size in spec["sizes"]:
+            cap = self.args.roma_cap if stage == "roma" else \
+                cap_for_others(entry, size, self.args)
+            if cap is None:
+                print(f"[{name}] {size}: RoMA runs missing, the others' cap is not known "
+                      "yet", flush=True)
+                continue
+            entry.setdefault("caps", {}).setdefault(size, {})[stage] = cap
+            jobs += [(name, size, method, seed, cap) for method in spec[stage]
+                     for seed in self.args.seeds
+                     if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
+        return jobs
+
+    def one(self, job):
+        name, size, method, seed, cap = job
+        entry = self.doc["experiments"][name]
+        runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
+        if method == "few_shot_fine_tune":
+            same = same_as_few_shot(entry, size, seed)
+            if same:
+                runs[str(seed)] = same
+                return self.save()
+        targets = self.doc["targets"][str(seed)]
+        if EXPERIMENTS[name]["kind"] == "leave":
+            result = self.run("leave", method, seed, size, targets["leave_target"], cap)
+        else:
+            result = self.run("join", method, seed, size, targets["join_target"], cap)
+        runs[str(seed)] = {**result, "command": self.doc.get("command")}
+        self.save()
+
+    def experiments(self, names):
+        """The targets, then every RoMA run of ``names`` (Few-Shot before Few-Shot +
+        Fine-Tune, which may be its run), then the others (their cap needs RoMA's)."""
+        self.targets()
+        for stage in ("roma", "others"):
+            jobs = [j for n in names for j in self.jobs(n, stage)]
+            self.pool_map(self.one, [j for j in jobs if j[2] != "few_shot_fine_tune"])
+            self.pool_map(self.one, [j for j in jobs if j[2] == "few_shot_fine_tune"])
+            self.save()
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
+                   help=f"one or more of {', '.join(EXPERIMENTS)}")
+    p.add_argument("--all", action="store_true", help="every experiment, in order")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--eval-every", type=int, default=50)
+    p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--confirm-episodes", type=int, default=200,
+                   help="episodes (other fixed seeds) that confirm a crossing; also the "
+                        "final measure and the old-agent level")
+    p.add_argument("--roma-cap", type=int, default=3000,
+                   help="cap of RoMA's own methods (their figure is a lower bound there)")
+    p.add_argument("--min-cap", type=int, default=2000,
+                   help="least cap of the other methods (scratch's ε schedule ends by half)")
+    p.add_argument("--leave-min-episodes", type=int, default=500,
+                   help="RoMA's leave run trains at least this long (its curve)")
+    p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--out", default=str(OUT))
+    p.add_argument("--summarize-only", action="store_true")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--worker-size", help=argparse.SUPPRESS)
+    p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--target", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--cap", type=int, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")   # Ray on 127.0.0.1
+    if args.worker:
+        return worker(args)
+    if args.eval_every > 50:
+        p.error(f"--eval-every is {args.eval_every}; the rules allow at most 50")
+    unknown = [n for n in args.experiments if n not in EXPERIMENTS]
+    if unknown:
+        p.error(f"experiment(s) {unknown} unknown; allowed: {', '.join(EXPERIMENTS)}")
+    path = Path(args.out)
+    if args.summarize_only:
+        return finish(json.loads(path.read_text()), EXPERIMENTS, path)
+    names = list(EXPERIMENTS) if args.all else args.experiments
+    if not names:
+        p.error(f"name an experiment ({', '.join(EXPERIMENTS)}) or pass --all")
+    driver = Driver(args, path)
+    driver.doc.update(base_metadata())
+    driver.experiments(names)
+    finish(driver.doc, EXPERIMENTS, path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,375 @@
+"""Tables, verdicts and PNGs of `reproduce.py`'s runs (pure functions of its JSON).
+
+A verdict is given only when an experiment has every run for every seed; until then its
+``status`` says how many runs are in and its ``verdict`` is None.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PAPER = {
+    "fig4a": "Few-Shot and Few-Shot + Fine-Tune reach high rewards at around 1k episodes; "
+             "MAAC needs around 70k episodes and MATD3 + Attention longer: RoMA is at "
+             "least 70x faster (paper VI.C.1, Fig. 4a; 150k pretraining episodes).",
+    "fig4b": "After one red agent drops, RoMA needs no adaptation and scores high from the "
+             "start; training from scratch takes about 70k episodes to reach the same "
+             "reward (Fig. 4b).",
+    "fig5": "From 2g2r to 5g5r ... 8g8r, the gap between RoMA and MATD3 + Attention grows "
+            "with the number of new agents; RoMA still trains them in a few shots (Fig. 5).",
+    "fig6": "With only the independent parts training, No Embedding does not improve and "
+            "No Ensemble Heads takes significantly longer than the full model (Fig. 6).",
+    "fig7": "After few-shot training, agents of the same type have similar selectors in "
+            "both networks: the selectors recover the agent's type (Fig. 7).",
+}
+LABELS = {"few_shot": "Few-Shot", "few_shot_fine_tune": "Few-Shot + Fine-Tune",
+          "matd3_attention": "MATD3 + Attention (transfer)", "maac": "MAAC (transfer)",
+          "scratch": "from scratch", "roma": "RoMA (agent left)",
+          "no_embedding": "No Embedding", "no_ensemble_heads": "No Ensemble Heads"}
+COLOURS = {"few_shot": "C0", "few_shot_fine_tune": "C9", "matd3_attention": "C1",
+           "maac": "C2", "scratch": "C3", "roma": "C0", "no_embedding": "C4",
+           "no_ensemble_heads": "C5"}
+
+
+# ---------------------------------------------------------------------------- numbers
+def _episodes(run) -> tuple[float, bool]:
+    """(episodes to target, is a lower bound): a capped run counts with its cap."""
+    if run["episodes_to_target"] is None:
+        return float(run["cap"]), True
+    return float(run["episodes_to_target"]), False
+
+
+def _median_range(values) -> dict:
+    v = np.asarray(values, float)
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+
+
+def method_summary(runs: dict) -> dict:
+    eps = {s: _episodes(r) for s, r in runs.items()}
+    secs = [r["train_seconds_to_target"] if r["train_seconds_to_target"] is not None
+            else r["train_seconds"] for r in runs.values()]
+    key = next(iter(runs.values()))["key"]
+    return {
+        "episodes_to_target": {s: e for s, (e, _) in eps.items()},
+        "capped": {s: lb for s, (_, lb) in eps.items()},
+        "episodes_to_target_median": _median_range([e for e, _ in eps.values()]),
+        "median_is_lower_bound": bool(np.median([lb for _, lb in eps.values()]) > 0),
+        "train_seconds_to_target": _median_range(secs),
+        "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
+        "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
+        "same_as": sorted({r["same_as"] for r in runs.values() if r.get("same_as")}),
+    }
+
+
+def ratios(runs_by_method: dict, base: str, eval_every: int) -> dict:
+    """method / base episodes to target, per seed. A lower bound where the method was
+    capped or the base reached its target at the join (then the evaluation interval
+    stands in for its episodes)."""
+    out = {}
+    for m, runs in runs_by_method.items():
+        if m == base:
+            continue
+        per_seed = {}
+        for s, r in runs.items():
+            if s not in runs_by_method.get(base, {}):
+                continue
+            e_m, lb_m = _episodes(r)
+            e_b, lb_b = _episodes(runs_by_method[base][s])
+            if lb_b:
+                per_seed[s] = {"ratio": None, "why": f"{base} did not reach the target"}
+                continue
+            per_seed[s] = {"ratio": e_m / max(e_b, eval_every),
+                           "lower_bound": lb_m or e_b == 0}
+        vals = [v["ratio"] for v in per_seed.values() if v["ratio"] is not None]
+        out[f"{m}/{base}"] = {"per_seed": per_seed,
+                              "median": float(np.median(vals)) if vals else None,
+                              "any_lower_bound": any(v.get("lower_bound")
+                                                     for v in per_seed.values())}
+    return out
+
+
+def completeness(entry: dict, spec: dict) -> tuple[int, int]:
+    want = have = 0
+    for size in spec["sizes"]:
+        for m in spec["roma"] + spec["others"]:
+            for s in entry["seeds"]:
+                want += 1
+                have += str(s) in entry["runs"].get(size, {}).get(m, {})
+    return have, want
+
+
+# ---------------------------------------------------------------------------- verdicts
+def _fmt_ratio(r) -> str:
+    if r["median"] is None:
+        return "n/a"
+    return ("≥ " if r["any_lower_bound"] else "") + f"{r['median']:.1f}x"
+
+
+def verdict_fig4a(table: dict, size: str) -> tuple[str, str]:
+    t = table[size]
+    fs = t["methods"]["few_shot"]
+    fs_reached = sum(not c for c in fs["capped"].values())
+    n = len(fs["capped"])
+    rs = {m: t["ratios"].get(f"{m}/few_shot") for m in ("matd3_attention", "maac")}
+    txt = ", ".join(f"{m} / Few-Shot {_fmt_ratio(r)}" for m, r in rs.items() if r)
+    if fs_reached < n / 2 or any(r is None or r["median"] is None or r["median"] <= 1
+                                 for r in rs.values()):
+        return "not_reproduced", (f"Few-Shot reached the newcomer target on {fs_reached}/{n}"
+                                  f" seeds; {txt} (median episodes to target).")
+    if fs_reached == n and all(r["median"] >= 70 and not r["any_lower_bound"]
+                               for r in rs.values()):
+        return "reproduced", f"Few-Shot reached the target on every seed; {txt}."
+    return "partially", (f"Few-Shot reached the target on {fs_reached}/{n} seeds and is "
+                         f"faster than both baselines, but not shown ≥ 70x: {txt}.")
+
+
+def verdict_fig4b(table: dict, runs: dict) -> tuple[str, str]:
+    t = table["2g1r"]["methods"]
+    roma, scratch = t["roma"], t["scratch"]
+    at_start = all(e == 0 for e in roma["episodes_to_target"].values())
+    faster = not any(roma["capped"].values()) and all(
+        roma["episodes_to_target"][s] < scratch["episodes_to_target"][s]
+        for s in roma["episodes_to_target"] if s in scratch["episodes_to_target"])
+    held = all(r["final"]["team_score"] >= r["target"] for r in runs["roma"].values())
+    why = (f"RoMA episodes to its target at 2g1r: {roma['episodes_to_target']}" +
+           (" (capped)" if any(roma["capped"].values()) else "") + ", final "
+           f"team score min {roma['final_team_score']['min']:.2f}; scratch: "
+           f"{scratch['episodes_to_target']}" + (" (capped)" if any(
+               scratch["capped"].values()) else "") + ".")
+    if at_start and faster and held:
+        return "reproduced", why
+    if faster:
+        return "partially", why
+    return "not_reproduced", why
+
+
+def verdict_fig5(table: dict) -> tuple[str, str]:
+    sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
+    med = [table[s]["ratios"].get("matd3_attention/few_shot", {}).get("median")
+           for s in sizes]
+    why = "MATD3 + Attention / Few-Shot: " + ", ".join(
+        f"{s} {m:.1f}x" if m is not None else f"{s} n/a" for s, m in zip(sizes, med,
+                                                                          strict=True)) + "."
+    if any(m is None or m <= 1 for m in med):
+        return "not_reproduced", why
+    if all(b >= a for a, b in zip(med, med[1:], strict=False)):
+        return "reproduced", why
+    return "partially", why
+
+
+def verdict_fig6(table: dict) -> tuple[str, str]:
+    no_emb_flat = all(all(table[s]["methods"]["no_embedding"]["capped"].values())
+                      for s in table)
+    slower = all(table[s]["methods"]["no_ensemble_heads"]["episodes_to_target_median"]
+                 ["median"] >= 2 * table[s]["methods"]["few_shot"]
+                 ["episodes_to_target_median"]["median"] for s in table)
+    why = "; ".join(
+        f"{s}: episodes to target " + ", ".join(
+            f"{m} {table[s]['methods'][m]['episodes_to_target_median']['median']:.0f}"
+            + ("+" if table[s]["methods"][m]["median_is_lower_bound"] else "")
+            for m in ("few_shot", "no_embedding", "no_ensemble_heads"))
+        for s in table) + " (+: capped, a lower bound)."
+    if no_emb_flat and slower:
+        return "reproduced", why
+    if no_emb_flat or slower:
+        return "partially", why
+    return "not_reproduced", why
+
+
+# ---------------------------------------------------------------------------- fig 7
+def selector_matches(doc: dict, sources) -> dict:
+    """Per newcomer of every Few-Shot run: does the argmax of its policy / value selector
+    equal the argmax of its old teammates' mean selector (its true type)? And do the old
+    agents themselves separate by type?"""
+    from few_shot import old_selectors_by_type, selector_match
+
+    matches, old_sep, n_runs = {"policy": [], "value": []}, {"policy": [], "value": []}, 0
+    for name in sources:
+        for by_method in doc["experiments"].get(name, {}).get("runs", {}).values():
+            for run in by_method.get("few_shot", {}).values():
+                n_runs += 1
+                for m in selector_match(run).values():
+                    for net in matches:
+                        matches[net].append(m[net])
+                sep = old_selectors_by_type(run["selectors"], run["newcomers"])
+                for net in old_sep:
+                    old_sep[net].append(sep[net])
+    return {"runs": n_runs, "newcomers": len(matches["policy"]),
+            "match_fraction": {k: float(np.mean(v)) if v else None
+                               for k, v in matches.items()},
+            "old_agents_separate_fraction": {k: float(np.mean(v)) if v else None
+                                             for k, v in old_sep.items()}}
+
+
+def verdict_fig7(sel: dict) -> tuple[str, str]:
+    f = sel["match_fraction"]
+    o = sel["old_agents_separate_fraction"]
+    why = (f"argmax of the newcomers' selectors matches their true team in {f['policy']:.0%}"
+           f" (policy) / {f['value']:.0%} (value) of {sel['newcomers']} newcomers; the old "
+           f"agents' selectors separate by team in {o['policy']:.0%} / {o['value']:.0%} of "
+           f"{sel['runs']} runs (chance: 50%).")
+    if min(f.values()) >= 0.9:
+        return "reproduced", why
+    if max(f.values()) >= 0.75:
+        return "partially", why
+    return "not_reproduced", why
+
+
+# ---------------------------------------------------------------------------- plots
+def plot_curves(entry: dict, key: str, name: str, ylabel: str, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = list(entry["runs"])
+    fig, axes = plt.subplots(1, len(sizes), figsize=(7 * len(sizes), 4.2), squeeze=False)
+    for ax, size in zip(axes[0], sizes, strict=True):
+        for m, runs in entry["runs"][size].items():
+            for i, (_, r) in enumerate(sorted(runs.items())):
+                if r.get("same_as"):
+                    continue
+                x = [p["episodes"] for p in r["curve"]]
+                y = [p[key] for p in r["curve"]]
+                ax.plot(x, y, c=COLOURS[m], lw=1, alpha=0.8,
+                        label=LABELS[m] if i == 0 else None)
+                if r["episodes_to_target"] is not None:
+                    ax.plot([r["episodes_to_target"]], [y[-1]], "o", c=COLOURS[m], ms=4)
+        targets = [r["target"] for runs in entry["runs"][size].values()
+                   for r in runs.values()]
+        ax.axhline(float(np.median(targets)), ls="--", c="gray", label="target (median seed)")
+        ax.set_xscale("symlog", linthresh=100)
+        ax.set_xlabel("episodes since the change (symlog); dot: target reached, confirmed")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{name}: {size}, one line per seed")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / f"{name}.png", dpi=110)
+    plt.close(fig)
+
+
+def plot_fig5(table: dict, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for m in ("few_shot", "matd3_attention"):
+        x = [int(s.split("g")[0]) for s in sizes if m in table[s]["methods"]]
+        st = [table[s]["methods"][m]["episodes_to_target_median"] for s in sizes
+              if m in table[s]["methods"]]
+        ax.errorbar(x, [v["median"] for v in st],
+                    yerr=[[v["median"] - v["min"] for v in st],
+                          [v["max"] - v["median"] for v in st]],
+                    marker="o", capsize=3, c=COLOURS[m], label=LABELS[m])
+    ax.set_xlabel("agents per team after the join (from 2g2r)")
+    ax.set_ylabel("episodes to the newcomer target (median, min–max)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_dir / "fig5.png", dpi=110)
+    plt.close(fig)
+
+
+def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(0)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, net, title in ((axes[0], "value", "(a) value candidate selectors"),
+                           (axes[1], "policy", "(b) policy candidate selectors")):
+        for name in sources:
+            for by_method in doc["experiments"].get(name, {}).get("runs", {}).values():
+                for run in by_method.get("few_shot", {}).values():
+                    for a, s in run["selectors"].items():
+                        new = a in run["newcomers"]
+                        x, y = np.array(s[net][:2]) + rng.normal(0, 0.01, 2)
+                        ax.scatter(x, y, c="green" if a.startswith("green") else "red",
+                                   marker="^" if new else "o", alpha=0.7,
+                                   edgecolors="black" if new else "none")
+        ax.set_xlabel("weight of block 0")
+        ax.set_ylabel("weight of block 1")
+        ax.set_title(title)
+    axes[1].scatter([], [], c="gray", marker="o", label="old agent")
+    axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Selectors after softmax at the end of Few-Shot (Fig. 4a runs, jittered; "
+                 "colour = true team)")
+    fig.tight_layout()
+    fig.savefig(out_dir / "fig7.png", dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- finish
+def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
+    """Tables and verdicts into ``doc``; the PNGs into ``out_dir``."""
+    eval_every = doc["settings"]["eval_every"]
+    for name, entry in doc["experiments"].items():
+        spec = experiments[name]
+        paper_key = name.split("_")[0]
+        entry["paper_claim"] = PAPER[paper_key]
+        if spec["kind"] == "derived":
+            sel = selector_matches(doc, spec["from"])
+            entry["results"] = sel
+            if sel["newcomers"]:
+                entry["verdict"], entry["why"] = verdict_fig7(sel)
+                entry["status"] = "complete" if all(
+                    doc["experiments"].get(s, {}).get("status") == "complete"
+                    for s in spec["from"]) else "partial: from the Few-Shot runs so far"
+                plot_fig7(doc, spec["from"], out_dir)
+            continue
+        base = spec["roma"][0]
+        table = {}
+        for size, by_method in entry["runs"].items():
+            table[size] = {"methods": {m: method_summary(r) for m, r in by_method.items()
+                                       if r},
+                           "ratios": ratios(by_method, base, eval_every),
+                           "caps": entry.get("caps", {}).get(size)}
+        entry["results"] = table
+        entry["target"] = ({s: doc["targets"][str(s)]["join_target"] for s in entry["seeds"]
+                            if str(s) in doc["targets"]}
+                           if spec["kind"] == "join" else
+                           {s: doc["targets"][str(s)]["leave_target"] for s in entry["seeds"]
+                            if str(s) in doc["targets"]})
+        have, want = completeness(entry, spec)
+        entry["status"] = "complete" if have == want else f"incomplete: {have}/{want} runs"
+        entry["verdict"], entry["why"] = None, None
+        if have == want:
+            entry["verdict"], entry["why"] = (
+                verdict_fig4a(table, spec["sizes"][0]) if paper_key == "fig4a"
+                else verdict_fig4b(table, entry["runs"]["2g1r"]) if paper_key == "fig4b"
+                else {"fig5": verdict_fig5, "fig6": verdict_fig6}[paper_key](table))
+        if entry["runs"]:
+            key = "team_score" if spec["kind"] == "leave" else "newcomer_score"
+            plot_curves(entry, key, name, key.replace("_", " "), out_dir)
+            if name == "fig5":
+                plot_fig5(table, out_dir)
+
+
+def finish(doc: dict, experiments: dict, path: Path) -> None:
+    summarize(doc, experiments, path.parent)
+    path.write_text(json.dumps(doc, indent=1))
+    for name, entry in doc["experiments"].items():
+        print(f"\n== {name}: {entry.get('status')} — verdict {entry.get('verdict')}")
+        if entry.get("why"):
+            print("   " + entry["why"])
+        for size, t in (entry.get("results") or {}).items():
+            if not isinstance(t, dict) or "methods" not in t:
+                continue
+            for m, row in t["methods"].items():
+                e = row["episodes_to_target_median"]
+                print(f"   {size} {m:20s} episodes to target {row['episodes_to_target']} "
+                      f"median {e['median']:.0f}{'+' if row['median_is_lower_bound'] else ''}"
+                      f" | train s {row['train_seconds_to_target']['median']:.0f} | final "
+                      f"team {row['final_team_score']['median']:.2f}")
+            for k, r in t["ratios"].items():
+                print(f"   {size} {k}: {_fmt_ratio(r)} per seed "
+                      f"{ {s: v['ratio'] for s, v in r['per_seed'].items()} }")

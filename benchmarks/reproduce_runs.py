@@ -1,0 +1,227 @@
+"""One run of a reproduction experiment — what `reproduce.py` starts in a worker process.
+
+A **join run** (Fig. 4a, 5, 6) starts from a seed's 2g2r model of the method's kind, adds
+the newcomers and trains on; scratch trains a fresh RoMA model at the new size. A **leave
+run** (Fig. 4b) removes red_1 from the 2g2r model, or trains a fresh 2g1r model.
+
+Every run, every ``eval_every`` episodes, plays ``eval_episodes`` greedy episodes on fixed
+seeds (`EVAL_SEED` …) and records the newcomer score and the team score. When a point
+reaches the target it is confirmed by ``confirm_episodes`` more episodes on other fixed
+seeds (`CONFIRM_SEED` …) at the same weights; the first confirmed point is the run's
+"episodes to target", and the run stops there (or at ``min_episodes``, whichever is later),
+or at its cap. The confirming measure is also the run's final figure.
+"""
+
+from __future__ import annotations
+
+import pickle
+import re
+import time
+
+import numpy as np
+from few_shot import frozen_digest, selectors
+from pretrain_2g2r import FH_2G2R, model_config, weights_path
+
+EVAL_SEED = 10_000
+CONFIRM_SEED = 20_000
+EPISODE_STEPS = 25                      # Finding Home's max_cycles
+FH_CAPACITY = FH_2G2R["capacity"]
+FINE_TUNE_AFTER = 1000                  # paper: few-shot for 1k episodes, then fine-tune
+SCRATCH_EXPLORATION_STEPS = 50_000      # RoMAConfig's default ε schedule: 2000 episodes
+
+#: join method -> the pretrained model it starts from (`pretrain_2g2r.MODELS`; None: a
+#: fresh model at the new size) and its `dynamic_agents` settings. "few_shot": the old
+#: weights stay frozen for the whole run (its budget is set to the run's cap).
+JOIN_METHODS = {
+    "few_shot": ("RoMA", {"adaptation_mode": "few_shot"}),
+    "few_shot_fine_tune": ("RoMA", {"adaptation_mode": "few_shot_fine_tune",
+                                    "few_shot_episodes": FINE_TUNE_AFTER}),
+    # The paper's transfer variant of the baselines (VI.C.1): new encoders for every agent,
+    # the shared attention and the old heads reused and frozen, then everything trains.
+    "matd3_attention": ("MATD3Attention", {"adaptation_mode": "few_shot_fine_tune",
+                                           "few_shot_episodes": FINE_TUNE_AFTER}),
+    "maac": ("MAAC", {"adaptation_mode": "few_shot_fine_tune",
+                      "few_shot_episodes": FINE_TUNE_AFTER}),
+    # Fig. 6: only the independent parts train (the paper's protocol), like few_shot.
+    "no_embedding": ("RoMANoEmbedding", {"adaptation_mode": "few_shot"}),
+    "no_ensemble_heads": ("RoMANoEnsembleHeads", {"adaptation_mode": "few_shot"}),
+    "scratch": (None, {}),
+}
+LEAVE_METHODS = ("roma", "scratch")
+
+
+def team_sizes(size: str) -> tuple[int, int]:
+    """"3g3r" -> (3, 3); "2g1r" -> (2, 1)."""
+    m = re.fullmatch(r"(\d+)g(\d+)r", size)
+    if not m:
+        raise ValueError(f"size {size!r} is not allowed; use '<green>g<red>r', e.g. '3g3r'")
+    return int(m.group(1)), int(m.group(2))
+
+
+def fh_config(size: str) -> dict:
+    g, r = team_sizes(size)
+    return {"num_green": g, "num_red": r, "capacity": FH_CAPACITY}
+
+
+# ---------------------------------------------------------------------------- building
+def pretrained(model: str, seed: int, num_envs: int, dynamic: dict):
+    """The seed's 2g2r model ``model`` in a fresh algorithm (empty replay; exploration
+    at the pretraining's final ε = 0.05)."""
+    path = weights_path(seed, algo=model)
+    if not path.exists():
+        raise SystemExit(f"no 2g2r {model} model for seed {seed} ({path}); run `python "
+                         f"benchmarks/pretrain_2g2r.py --algo {model} --seeds {seed}`")
+    algo = (model_config(model).environment("finding_home", env_config=dict(FH_2G2R))
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .training(exploration_initial_epsilon=0.05)
+            .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
+    algo.load_module_weights(pickle.loads(path.read_bytes()))
+    return algo
+
+
+def scratch(size: str, seed: int, num_envs: int, cap: int):
+    """A fresh RoMA model at ``size`` with RoMAConfig's defaults, as a user would train
+    it; its ε schedule ends by half its budget (the default 2000 episodes, or less)."""
+    from rllib_roma import RoMAConfig
+
+    steps = min(SCRATCH_EXPLORATION_STEPS, cap * EPISODE_STEPS // 2)
+    return (RoMAConfig().environment("finding_home", env_config=fh_config(size))
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+            .training(exploration_timesteps=steps).debugging(seed=seed)).build_algo()
+
+
+def newcomers_of(algo) -> list[str]:
+    """The agents beyond the 2g2r team (for scratch: the same slots, trained from zero)."""
+    return [a for a in algo.dynamic_agents.members
+            if int(a.rsplit("_", 1)[1]) >= FH_2G2R["num_green"]]
+
+
+# ---------------------------------------------------------------------------- measures
+def team_anchors(size: str, episodes: int, seed: int) -> tuple[float, float]:
+    """(R_random, R_scripted): the team return at ``size`` with every agent random /
+    scripted, on the same fixed seeds as the measure (so the team score of a size that
+    `benchmarks/anchors.py` does not cover is defined the same way)."""
+    from rllib_roma.evaluation import play_episodes
+
+    out = {}
+    for kind in ("random", "scripted"):
+        r = play_episodes(None, "finding_home", fh_config(size), episodes, seed,
+                          lambda env, a, _k=kind: _k)
+        out[kind] = float(np.mean(r["team_return"]["green"]))
+    return out["random"], out["scripted"]
+
+
+class Measure:
+    """Newcomer score and team score of an algorithm's greedy policy at its roster."""
+
+    def __init__(self, algo, size: str, newcomers, args):
+        self.algo, self.size, self.newcomers = algo, size, list(newcomers)
+        self.anchors = {s: team_anchors(size, n, s) for s, n in
+                        ((EVAL_SEED, args.eval_episodes), (CONFIRM_SEED, args.confirm_episodes))}
+
+    def __call__(self, episodes: int, seed: int) -> dict:
+        from rllib_roma.evaluation import newcomer_score, play_episodes
+
+        module = self.algo.learner_group._learner.module
+        env_config = {**fh_config(self.size), "members": self.algo.dynamic_agents.members}
+        lo, hi = self.anchors[seed]
+        if self.newcomers:
+            ns = newcomer_score(module, "finding_home", env_config, self.newcomers,
+                                episodes=episodes, seed=seed)
+            team = ns["returns"]["module"]
+            out = {"newcomer_score": ns["score"], "newcomer_returns": ns["returns"]}
+        else:
+            team = float(np.mean(play_episodes(module, "finding_home", env_config, episodes,
+                                               seed)["team_return"]["green"]))
+            out = {}
+        return {**out, "team_return": team, "team_score": (team - lo) / (hi - lo)}
+
+
+def run_to_target(algo, measure, key: str, target: float, cap: int, args, label: str,
+                  min_episodes: int = 0) -> dict:
+    start = algo.dynamic_agents.episodes
+    curve, reached, train_s, t0, next_eval = [], None, 0.0, time.perf_counter(), 0
+    while True:
+        done = algo.dynamic_agents.episodes - start
+        if done >= next_eval:
+            point = {"episodes": done, **measure(args.eval_episodes, EVAL_SEED),
+                     "phase": algo.dynamic_agents.phase, "train_seconds": round(train_s, 1),
+                     "seconds": round(time.perf_counter() - t0, 1)}
+            if reached is None and point[key] >= target:
+                confirm = measure(args.confirm_episodes, CONFIRM_SEED)
+                point["confirm"] = {k: confirm[k] for k in (key, "team_score")}
+                if confirm[key] >= target:
+                    reached, at_target = done, {**point, "measure": confirm}
+            curve.append(point)
+            print(f"[{label}] episodes {done:5d} {point['phase']:10s} {key} {point[key]:6.3f}"
+                  f" (target {target:.3f}) team score {point['team_score']:6.3f}"
+                  + (f" confirmed {point['confirm'][key]:.3f}" if "confirm" in point else ""),
+                  flush=True)
+            next_eval += args.eval_every
+            if (reached is not None and done >= min_episodes) or done >= cap:
+                break
+        t = time.perf_counter()
+        algo.train()
+        train_s += time.perf_counter() - t
+    final = measure(args.confirm_episodes, CONFIRM_SEED)
+    return {"curve": curve, "target": target, "key": key, "cap": cap,
+            "episodes_to_target": reached, "capped": reached is None,
+            "train_seconds_to_target": at_target["train_seconds"] if reached is not None
+            else None,
+            "seconds_to_target": at_target["seconds"] if reached is not None else None,
+            "episodes": curve[-1]["episodes"], "train_seconds": round(train_s, 1),
+            "wall_seconds": round(time.perf_counter() - t0, 1), "final": final}
+
+
+# ---------------------------------------------------------------------------- runs
+def old_agent_level(seed: int, args) -> dict:
+    """The seed's 2g2r RoMA model on the newcomer measure, with two of its own agents
+    (green_0, red_0) switched: the level a newcomer should reach."""
+    algo = pretrained("RoMA", seed, args.num_envs, {})
+    try:
+        measure = Measure(algo, "2g2r", ["green_0", "red_0"], args)
+        return {"eval": measure(args.confirm_episodes, EVAL_SEED),
+                "confirm_seeds": measure(args.confirm_episodes, CONFIRM_SEED)}
+    finally:
+        algo.stop()
+
+
+def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
+    model, dynamic = JOIN_METHODS[method]
+    g, r = team_sizes(size)
+    if model is None:
+        algo = scratch(size, seed, args.num_envs, cap)
+    else:
+        if dynamic.get("adaptation_mode") == "few_shot":
+            dynamic = {**dynamic, "few_shot_episodes": cap}
+        algo = pretrained(model, seed, args.num_envs, dynamic)
+        before = frozen_digest(algo, ())
+        algo.add_agents("green", g - FH_2G2R["num_green"])
+        algo.add_agents("red", r - FH_2G2R["num_red"])
+    newcomers = newcomers_of(algo)
+    try:
+        out = run_to_target(algo, Measure(algo, size, newcomers, args), "newcomer_score",
+                            target, cap, args, f"{method} {size} seed {seed}")
+        out["newcomers"] = newcomers
+        if model is not None and model.startswith("RoMA"):
+            out["selectors"] = selectors(algo)
+        if dynamic.get("adaptation_mode") == "few_shot":
+            out["frozen_bitwise_unchanged"] = frozen_digest(algo, newcomers) == before
+        return out
+    finally:
+        algo.stop()
+
+
+def leave_run(method: str, seed: int, target: float, cap: int, args) -> dict:
+    if method == "roma":
+        algo = pretrained("RoMA", seed, args.num_envs, {})
+        algo.remove_agents(["red_1"], mid_episode=False)
+        min_episodes = args.leave_min_episodes
+    else:
+        algo = scratch("2g1r", seed, args.num_envs, cap)
+        min_episodes = 0
+    try:
+        return run_to_target(algo, Measure(algo, "2g1r", [], args), "team_score", target,
+                             cap, args, f"leave {method} seed {seed}", min_episodes)
+    finally:
+        algo.stop()
