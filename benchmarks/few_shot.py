@@ -30,7 +30,6 @@ and ``selectors.png``.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -42,12 +41,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from adaptation import SIZES, _adapted, _join, scores  # noqa: E402
+from model_probes import (  # noqa: E402
+    frozen_digest,
+    old_selectors_by_type,
+    selector_match,
+    selectors,
+)
 from pretrain_2g2r import FH_2G2R, weights_path  # noqa: E402
+from reproduce_runs import EVAL_SEED, Measure, pretrained  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
 from worker_process import run_worker  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
+SIZES = {"3g3r": 1, "4g4r": 2}           # agents that join per team
 OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
 
 #: variant -> `RoMAConfig.dynamic_agents` settings (beside mode few_shot and the budget).
@@ -69,32 +75,21 @@ VARIANTS = {
 
 
 # ---------------------------------------------------------------------------- measures
-def module_of(algo):
-    return algo.learner_group._learner.module
+def _adapted(seed, num_envs, **settings):
+    """The seed's 2g2r RoMA model; ``settings``: dynamic_agents and training kwargs."""
+    from rllib_roma.algorithms.roma.roma import ROMA_DEFAULTS
+
+    training = {k: settings.pop(k) for k in list(settings) if k in ROMA_DEFAULTS}
+    return pretrained("RoMA", seed, num_envs, settings, training)
 
 
-def selectors(algo):
-    """{agent: {"policy": softmax(ζ), "value": softmax(ψ)}} for every agent module."""
-    import torch
-
-    m = module_of(algo)
-    with torch.no_grad():
-        return {a: {"policy": torch.softmax(m[a].policy_selector, -1).tolist(),
-                    "value": torch.softmax(m[a].critic_selector, -1).tolist()}
-                for a in m.agent_module_ids()}
+def _join(algo, per_team):
+    algo.add_agents("green", per_team)
+    algo.add_agents("red", per_team)
 
 
-def frozen_digest(algo, newcomers):
-    """Hash of every parameter and buffer except the newcomers' (and the update
-    counter, which is bookkeeping): equal before and after = bitwise frozen."""
-    m, h = module_of(algo), hashlib.sha256()
-    for mid in sorted(m.keys()):
-        if mid in newcomers:
-            continue
-        for name, t in sorted(m[mid].state_dict().items()):
-            if name != "critic_update_count":
-                h.update(mid.encode() + name.encode() + t.detach().cpu().numpy().tobytes())
-    return h.hexdigest()
+def scores(algo, size, newcomers, episodes):
+    return Measure(algo, size, newcomers)(episodes, EVAL_SEED)
 
 
 def old_agent_level(seed, episodes):
@@ -164,34 +159,6 @@ def score_at(curve, episodes):
     """Newcomer score at the evaluation nearest to ``episodes`` (evaluations fall at
     whole training iterations: 0, 128, 252, ... with 4 envs)."""
     return min(curve, key=lambda p: abs(p["episodes"] - episodes))["newcomer_score"]
-
-
-def team_blocks(sel, agents, network):
-    return int(np.argmax(np.mean([sel[a][network] for a in agents], axis=0)))
-
-
-def selector_match(run):
-    """Per newcomer: do the argmax of its policy / value selectors equal the argmax of
-    its old teammates' mean selector?"""
-    sel, out = run["selectors"], {}
-    for a in run["newcomers"]:
-        team = a.rsplit("_", 1)[0]
-        mates = [b for b in sel if b.startswith(team + "_") and b not in run["newcomers"]]
-        out[a] = {net: int(np.argmax(sel[a][net])) == team_blocks(sel, mates, net)
-                  for net in ("policy", "value")}
-    return out
-
-
-def old_selectors_by_type(sel, newcomers):
-    """Do the old agents' selectors separate by type (both agents of a team on one
-    block, the two teams on different blocks)?"""
-    out = {}
-    for net in ("policy", "value"):
-        blocks = {t: {int(np.argmax(sel[a][net])) for a in sel
-                      if a.startswith(t + "_") and a not in newcomers} for t in ("green", "red")}
-        out[net] = all(len(b) == 1 for b in blocks.values()) and \
-            blocks["green"] != blocks["red"]
-    return out
 
 
 def summarize(out, budget):

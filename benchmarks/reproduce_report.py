@@ -184,7 +184,7 @@ def selector_matches(doc: dict, sources) -> dict:
     """Per newcomer of every Few-Shot run: does the argmax of its policy / value selector
     equal the argmax of its old teammates' mean selector (its true type)? And do the old
     agents themselves separate by type?"""
-    from few_shot import old_selectors_by_type, selector_match
+    from model_probes import old_selectors_by_type, selector_match
 
     matches, old_sep, n_runs = {"policy": [], "value": []}, {"policy": [], "value": []}, 0
     for name in sources:

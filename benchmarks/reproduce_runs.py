@@ -19,7 +19,7 @@ import re
 import time
 
 import numpy as np
-from few_shot import frozen_digest, selectors
+from model_probes import frozen_digest, selectors
 from pretrain_2g2r import FH_2G2R, model_config, weights_path
 
 EVAL_SEED = 10_000
@@ -64,16 +64,17 @@ def fh_config(size: str) -> dict:
 
 
 # ---------------------------------------------------------------------------- building
-def pretrained(model: str, seed: int, num_envs: int, dynamic: dict):
+def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
+               training: dict | None = None):
     """The seed's 2g2r model ``model`` in a fresh algorithm (empty replay; exploration
-    at the pretraining's final ε = 0.05)."""
+    at the pretraining's final ε = 0.05); ``training``: more training settings."""
     path = weights_path(seed, algo=model)
     if not path.exists():
         raise SystemExit(f"no 2g2r {model} model for seed {seed} ({path}); run `python "
                          f"benchmarks/pretrain_2g2r.py --algo {model} --seeds {seed}`")
     algo = (model_config(model).environment("finding_home", env_config=dict(FH_2G2R))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .training(exploration_initial_epsilon=0.05)
+            .training(exploration_initial_epsilon=0.05, **(training or {}))
             .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
     algo.load_module_weights(pickle.loads(path.read_bytes()))
     return algo
@@ -112,19 +113,21 @@ def team_anchors(size: str, episodes: int, seed: int) -> tuple[float, float]:
 
 
 class Measure:
-    """Newcomer score and team score of an algorithm's greedy policy at its roster."""
+    """Newcomer score and team score of an algorithm's greedy policy at its roster
+    (no newcomers: the team score alone)."""
 
-    def __init__(self, algo, size: str, newcomers, args):
+    def __init__(self, algo, size: str, newcomers=()):
         self.algo, self.size, self.newcomers = algo, size, list(newcomers)
-        self.anchors = {s: team_anchors(size, n, s) for s, n in
-                        ((EVAL_SEED, args.eval_episodes), (CONFIRM_SEED, args.confirm_episodes))}
+        self.anchors = {}                       # (episodes, seed) -> team anchors
 
     def __call__(self, episodes: int, seed: int) -> dict:
         from rllib_roma.evaluation import newcomer_score, play_episodes
 
         module = self.algo.learner_group._learner.module
         env_config = {**fh_config(self.size), "members": self.algo.dynamic_agents.members}
-        lo, hi = self.anchors[seed]
+        if (episodes, seed) not in self.anchors:
+            self.anchors[episodes, seed] = team_anchors(self.size, episodes, seed)
+        lo, hi = self.anchors[episodes, seed]
         if self.newcomers:
             ns = newcomer_score(module, "finding_home", env_config, self.newcomers,
                                 episodes=episodes, seed=seed)
@@ -179,7 +182,7 @@ def old_agent_level(seed: int, args) -> dict:
     (green_0, red_0) switched: the level a newcomer should reach."""
     algo = pretrained("RoMA", seed, args.num_envs, {})
     try:
-        measure = Measure(algo, "2g2r", ["green_0", "red_0"], args)
+        measure = Measure(algo, "2g2r", ["green_0", "red_0"])
         return {"eval": measure(args.confirm_episodes, EVAL_SEED),
                 "confirm_seeds": measure(args.confirm_episodes, CONFIRM_SEED)}
     finally:
@@ -200,7 +203,7 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
         algo.add_agents("red", r - FH_2G2R["num_red"])
     newcomers = newcomers_of(algo)
     try:
-        out = run_to_target(algo, Measure(algo, size, newcomers, args), "newcomer_score",
+        out = run_to_target(algo, Measure(algo, size, newcomers), "newcomer_score",
                             target, cap, args, f"{method} {size} seed {seed}")
         out["newcomers"] = newcomers
         if model is not None and model.startswith("RoMA"):
@@ -221,7 +224,7 @@ def leave_run(method: str, seed: int, target: float, cap: int, args) -> dict:
         algo = scratch("2g1r", seed, args.num_envs, cap)
         min_episodes = 0
     try:
-        return run_to_target(algo, Measure(algo, "2g1r", [], args), "team_score", target,
+        return run_to_target(algo, Measure(algo, "2g1r"), "team_score", target,
                              cap, args, f"leave {method} seed {seed}", min_episodes)
     finally:
         algo.stop()

@@ -25,8 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from adaptation import _adapted  # noqa: E402
 from pretrain_2g2r import weights_path  # noqa: E402
+from reproduce_runs import pretrained  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -41,7 +41,7 @@ def measure(seed, episodes):
 
     from rllib_roma.evaluation import newcomer_score
 
-    algo = _adapted(seed, 1)
+    algo = pretrained("RoMA", seed, 1, {})
     try:
         m = algo.learner_group._learner.module
         env_config = {**algo.config.env_config, "members": algo.dynamic_agents.members}
