@@ -1,8 +1,9 @@
-"""Stage 1 of the adaptation benchmark: train Finding Home 2g2r models, one per seed.
+"""Stage 1 of the reproduction: train the models that joins start from, one per seed.
 
     python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000
     python benchmarks/pretrain_2g2r.py --algo MATD3Attention --seeds 0 1 2   # baselines' models
     python benchmarks/pretrain_2g2r.py --algo MAAC --seeds 0 1 2
+    python benchmarks/pretrain_2g2r.py --env predator_prey --episodes 6000 --seeds 0 1 2 3 4
 
 Same settings as the fixed-team benchmark (`learn_fixed_team.py`: RoMAConfig defaults, 4
 envs per runner). Saves each seed's learner module weights (numpy state of every module,
@@ -11,7 +12,7 @@ envs per runner). Saves each seed's learner module weights (numpy state of every
 score to ``benchmarks/results/pretrain_2g2r.json`` (baselines: ``2g2r_<algo>_seed<s>.pkl``,
 ``pretrain_2g2r_<algo>.json``). Every ``--eval-every`` episodes the greedy score is recorded
 (the curve shows whether the model has plateaued). Weights rather than a full checkpoint:
-the adaptation runs rebuild the algorithm with their own settings and load these.
+the reproduction runs rebuild the algorithm with their own settings and load these.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ from run_metadata import base_metadata  # noqa: E402
 RESULTS = Path(__file__).resolve().parent / "results"
 PRETRAINED = RESULTS / ".pretrained"
 FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
+PP_3V1 = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2, "capacity": 8}
+#: env -> (setting name, env_config) of the pretrained models
+SETTINGS = {"finding_home": ("2g2r", FH_2G2R), "predator_prey": ("3v1", PP_3V1)}
 
 
 #: model name -> (config class in `rllib_roma`, training settings): the algorithms, and
@@ -45,9 +49,9 @@ MODELS = {
 ALGOS = tuple(MODELS)
 
 
-def weights_path(seed: int, tag: str = "", algo: str = "RoMA") -> Path:
+def weights_path(seed: int, tag: str = "", algo: str = "RoMA", setting: str = "2g2r") -> Path:
     name = "" if algo == "RoMA" else f"_{algo}"
-    return PRETRAINED / f"2g2r{name}{tag}_seed{seed}.pkl"
+    return PRETRAINED / f"{setting}{name}{tag}_seed{seed}.pkl"
 
 
 def model_config(algo: str):
@@ -60,41 +64,54 @@ def model_config(algo: str):
     return getattr(rllib_roma, cls)().training(**training)
 
 
-def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
-             tag: str = "", algo_name: str = "RoMA", eval_every: int = 500) -> dict:
+def model_score(module, env: str, episodes: int) -> dict:
+    """Finding Home: the greedy team return and its normalized score. Predator-Prey:
+    touches per episode of the trained predators against the scripted prey, and of the
+    scripted predators against the trained prey (the paper's Table I counts touches)."""
     from rllib_roma.anchors import normalized_score
     from rllib_roma.evaluation import evaluate
 
+    setting, env_config = SETTINGS[env]
+    if env == "finding_home":
+        ret = evaluate(module, env, env_config, episodes=episodes)["team_return"]["green"]
+        return {"greedy_team_return": ret,
+                "normalized_score": normalized_score(env, setting, ret)}
+    return {"touches_trained_predators_vs_scripted_prey": evaluate(
+                module, env, env_config, episodes=episodes, scripted_teams=("prey",))["touches"],
+            "touches_scripted_predators_vs_trained_prey": evaluate(
+                module, env, env_config, episodes=episodes,
+                scripted_teams=("predator",))["touches"]}
+
+
+def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
+             tag: str = "", algo_name: str = "RoMA", eval_every: int = 500,
+             env: str = "finding_home") -> dict:
+    setting, env_config = SETTINGS[env]
     training = {"selector_lr": selector_lr} if selector_lr is not None else {}
-    algo = (model_config(algo_name).environment("finding_home", env_config=FH_2G2R)
+    algo = (model_config(algo_name).environment(env, env_config=dict(env_config))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
             .training(**training)
             .debugging(seed=seed)).build_algo()
     module = algo.learner_group._learner.module
-
-    def score(n):
-        ev = evaluate(module, "finding_home", FH_2G2R, episodes=n)
-        return ev, normalized_score("finding_home", "2g2r", ev["team_return"]["green"])
 
     t0, done, curve, next_eval = time.perf_counter(), 0, [], eval_every
     while done < episodes:
         result = algo.train()
         done = int(result["env_runners"]["num_env_steps_sampled_lifetime"]) // 25
         if done >= next_eval and done < episodes:
-            curve.append({"episodes": done, "normalized_score": score(20)[1]})
-            print(f"[pretrain {algo_name} seed {seed}] episodes {done} score "
-                  f"{curve[-1]['normalized_score']:.3f}", flush=True)
+            curve.append({"episodes": done, **model_score(module, env, 20)})
+            print(f"[pretrain {algo_name} {setting} seed {seed}] {curve[-1]}", flush=True)
             next_eval += eval_every
     train_seconds = time.perf_counter() - t0
-    ev, score = score(20)
-    curve.append({"episodes": done, "normalized_score": score})
+    final = model_score(module, env, 20)
+    curve.append({"episodes": done, **final})
     state = algo.learner_group.get_state(components="learner/rl_module")
     PRETRAINED.mkdir(parents=True, exist_ok=True)
-    weights_path(seed, tag, algo_name).write_bytes(pickle.dumps(state["learner"]["rl_module"]))
-    out = {"episodes": done, "train_seconds": round(train_seconds, 1),
-           "greedy_team_return": ev["team_return"]["green"], "normalized_score": score,
+    weights_path(seed, tag, algo_name, setting).write_bytes(
+        pickle.dumps(state["learner"]["rl_module"]))
+    out = {"episodes": done, "train_seconds": round(train_seconds, 1), **final,
            "curve": curve}
-    print(f"[pretrain {algo_name} seed {seed}] {out}", flush=True)
+    print(f"[pretrain {algo_name} {setting} seed {seed}] {out}", flush=True)
     algo.stop()
     return out
 
@@ -107,6 +124,8 @@ def main(argv=None):
                    help="RoMAConfig selector_lr (default: actor_lr / critic_lr)")
     p.add_argument("--tag", default="", help="weights file and JSON name suffix, e.g. _sel")
     p.add_argument("--algo", default="RoMA", choices=ALGOS)
+    p.add_argument("--env", default="finding_home", choices=list(SETTINGS),
+                   help="finding_home: 2g2r models; predator_prey: 3v1 models (Table I)")
     p.add_argument("--eval-every", type=int, default=500,
                    help="episodes between greedy evaluations (20 episodes) of the curve")
     args = p.parse_args(argv)
@@ -118,10 +137,11 @@ def main(argv=None):
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     name = "" if args.algo == "RoMA" else f"_{args.algo}"
-    path = RESULTS / f"pretrain_2g2r{name}{args.tag}.json"
+    setting = SETTINGS[args.env][0]
+    path = RESULTS / f"pretrain_{setting}{name}{args.tag}.json"
     for seed in args.seeds:
         result = pretrain(seed, args.episodes, selector_lr=args.selector_lr, tag=args.tag,
-                          algo_name=args.algo, eval_every=args.eval_every)
+                          algo_name=args.algo, eval_every=args.eval_every, env=args.env)
         # Read-merge-write per seed: several processes may pretrain different seeds.
         out = json.loads(path.read_text()) if path.exists() else {}
         if out.get("episodes") != args.episodes:

@@ -57,6 +57,10 @@ EXPERIMENTS = {
              "roma": ["few_shot"], "others": ["matd3_attention"]},
     "fig6": {"kind": "join", "sizes": ["3g3r", "4g4r"], "roma": ["few_shot"],
              "others": ["no_embedding", "no_ensemble_heads"]},
+    # Table I: Predator-Prey 3v1 -> +1, +2, +3 predators; "ours" and "scratch" train side by
+    # side to the last stage, then play each other ("cross", both ways round).
+    "table1": {"kind": "pp", "sizes": ["4v1", "5v1", "6v1"], "roma": ["ours"],
+               "others": ["scratch"]},
     # Fig. 7 is read off the Few-Shot runs of Fig. 4a (their selectors after few-shot).
     "fig7": {"kind": "derived", "from": ["fig4a_3g3r", "fig4a_4g4r"]},
 }
@@ -97,14 +101,18 @@ def same_as_few_shot(entry, size, seed) -> dict | None:
 def worker(args):
     import ray
     import torch
-    from reproduce_runs import join_run, leave_run, old_agent_level
+    from reproduce_runs import join_run, leave_run, old_agent_level, pp_cross, pp_run
 
     import rllib_roma  # noqa: F401
 
     torch.set_num_threads(1)
     ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     kind, method = args.worker.split(":")
-    if kind == "level":
+    if kind == "pp":
+        out = pp_run(method, args.worker_size, args.worker_seed, args.pp_stages, args)
+    elif kind == "cross":
+        out = pp_cross(args.worker_size, args.worker_seed, args.pp_stages, args)
+    elif kind == "level":
         out = old_agent_level(args.worker_seed, args)
     elif kind == "leave":
         out = leave_run(method, args.worker_seed, args.target, args.cap, args)
@@ -125,10 +133,11 @@ class Driver:
         self.common = [str(x) for x in (
             "--eval-every", args.eval_every, "--eval-episodes", args.eval_episodes,
             "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
-            "--leave-min-episodes", args.leave_min_episodes)]
+            "--leave-min-episodes", args.leave_min_episodes,
+            "--pp-stages", *args.pp_stages)]
         self.settings = {k: getattr(args, k) for k in (
             "eval_every", "eval_episodes", "confirm_episodes", "num_envs", "roma_cap",
-            "min_cap", "leave_min_episodes")}
+            "min_cap", "leave_min_episodes", "pp_stages")}
         old = self.doc.get("settings")
         if old and {k: old.get(k) for k in ("eval_every", "eval_episodes",
                                             "confirm_episodes")} != \
@@ -174,6 +183,10 @@ class Driver:
                       "spec": spec})
         if spec["kind"] == "derived":
             return []
+        if spec["kind"] == "pp":
+            return [(name, size, method, seed, None) for size in spec["sizes"]
+                    for method in spec[stage] for seed in self.args.seeds
+                    if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
         jobs = []
         for size in spec["sizes"]:
             cap = self.args.roma_cap if stage == "roma" else \
@@ -197,6 +210,11 @@ class Driver:
             if same:
                 runs[str(seed)] = same
                 return self.save()
+        if EXPERIMENTS[name]["kind"] == "pp":
+            kind, what = method.split(":") if ":" in method else ("pp", method)
+            runs[str(seed)] = {**self.run(kind, what, seed, size),
+                               "command": self.doc.get("command")}
+            return self.save()
         targets = self.doc["targets"][str(seed)]
         if EXPERIMENTS[name]["kind"] == "leave":
             result = self.run("leave", method, seed, size, targets["leave_target"], cap)
@@ -208,12 +226,26 @@ class Driver:
     def experiments(self, names):
         """The targets, then every RoMA run of ``names`` (Few-Shot before Few-Shot +
         Fine-Tune, which may be its run), then the others (their cap needs RoMA's)."""
-        self.targets()
+        if any(EXPERIMENTS[n]["kind"] in ("join", "leave") for n in names):
+            self.targets()
         for stage in ("roma", "others"):
             jobs = [j for n in names for j in self.jobs(n, stage)]
             self.pool_map(self.one, [j for j in jobs if j[2] != "few_shot_fine_tune"])
             self.pool_map(self.one, [j for j in jobs if j[2] == "few_shot_fine_tune"])
             self.save()
+        self.pool_map(self.one, [j for n in names for j in self.cross_jobs(n)])
+        self.save()
+
+    def cross_jobs(self, name) -> list[tuple]:
+        """Table I's cross-play, for every size and seed whose two runs are in."""
+        spec, entry = EXPERIMENTS[name], self.doc["experiments"].get(name, {})
+        if spec["kind"] != "pp":
+            return []
+        return [(name, size, "cross:table1", seed, None) for size in spec["sizes"]
+                for seed in self.args.seeds
+                if all(str(seed) in entry["runs"].get(size, {}).get(m, {})
+                       for m in spec["roma"] + spec["others"])
+                and str(seed) not in entry["runs"][size].get("cross:table1", {})]
 
 
 def main(argv=None):
@@ -233,6 +265,10 @@ def main(argv=None):
                    help="least cap of the other methods (scratch's ε schedule ends by half)")
     p.add_argument("--leave-min-episodes", type=int, default=500,
                    help="RoMA's leave run trains at least this long (its curve)")
+    p.add_argument("--pp-stages", type=int, nargs="+", default=[200, 1000, 2000],
+                   help="Table I's training stages, in episodes after the join (the "
+                        "paper's 10k / 50k / 100k, scaled by our pretraining: 6000 vs 300k "
+                        "episodes gives 200 / 1000 / 2000)")
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(OUT))

@@ -22,6 +22,10 @@ PAPER = {
             "with the number of new agents; RoMA still trains them in a few shots (Fig. 5).",
     "fig6": "With only the independent parts training, No Embedding does not improve and "
             "No Ensemble Heads takes significantly longer than the full model (Fig. 6).",
+    "table1": "Predators trained by RoMA after +1/+2/+3 predators join touch the prey "
+              "trained from scratch often at 10k episodes (10.11 / 8.89 / 2.35), while "
+              "predators trained from scratch barely touch RoMA's prey (0.05 / 0.05 / 0.31); "
+              "the gap closes by 100k (Table I, 10 runs).",
     "fig7": "After few-shot training, agents of the same type have similar selectors in "
             "both networks: the selectors recover the agent's type (Fig. 7).",
 }
@@ -93,8 +97,9 @@ def ratios(runs_by_method: dict, base: str, eval_every: int) -> dict:
 
 def completeness(entry: dict, spec: dict) -> tuple[int, int]:
     want = have = 0
+    extra = ["cross:table1"] if spec["kind"] == "pp" else []
     for size in spec["sizes"]:
-        for m in spec["roma"] + spec["others"]:
+        for m in spec["roma"] + spec["others"] + extra:
             for s in entry["seeds"]:
                 want += 1
                 have += str(s) in entry["runs"].get(size, {}).get(m, {})
@@ -177,6 +182,73 @@ def verdict_fig6(table: dict) -> tuple[str, str]:
     if no_emb_flat or slower:
         return "partially", why
     return "not_reproduced", why
+
+
+# ---------------------------------------------------------------------------- Table I
+CROSS = ("ours_predators_vs_scratch_prey", "scratch_predators_vs_ours_prey")
+
+
+def table1_summary(entry: dict) -> dict:
+    """Per size and stage: touches per episode, median (min–max) over seeds, both ways
+    round, and each side against the scripted opponents."""
+    out = {}
+    for size, by in entry["runs"].items():
+        cross = by.get("cross:table1", {})
+        stages = sorted({int(k) for r in cross.values() for k in r["stages"]})
+        out[size] = {}
+        for st in stages:
+            row = {k: _median_range([r["stages"][str(st)][k] for r in cross.values()])
+                   for k in CROSS}
+            for m in ("ours", "scratch"):
+                for k in ("touches_vs_scripted_prey", "touches_vs_scripted_predator"):
+                    vals = [r["stages"][str(st)][k] for r in by.get(m, {}).values()]
+                    if vals:
+                        row[f"{m}_{k}"] = _median_range(vals)
+            row["seeds"] = len(cross)
+            out[size][str(st)] = row
+    return out
+
+
+def verdict_table1(t: dict) -> tuple[str, str]:
+    sizes = sorted(t)
+    first = str(min(int(k) for k in t[sizes[0]]))
+    a = [t[s][first][CROSS[0]]["median"] for s in sizes]
+    b = [t[s][first][CROSS[1]]["median"] for s in sizes]
+    why = (f"at {first} episodes after the join ({', '.join(sizes)}): RoMA's predators vs "
+           f"scratch prey {' / '.join(f'{x:.2f}' for x in a)} touches, scratch predators vs "
+           f"RoMA's prey {' / '.join(f'{x:.2f}' for x in b)} (paper at 10k: 10.11 / 8.89 / "
+           "2.35 vs 0.05 / 0.05 / 0.31).")
+    if all(x >= 2 * y and x >= y + 0.5 for x, y in zip(a, b, strict=True)):
+        return "reproduced", why
+    if all(x > y for x, y in zip(a, b, strict=True)):
+        return "partially", why
+    return "not_reproduced", why
+
+
+def plot_table1(t: dict, out_dir: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = sorted(t)
+    fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4), squeeze=False)
+    for ax, size in zip(axes[0], sizes, strict=True):
+        stages = sorted(int(k) for k in t[size])
+        for k, label, c in ((CROSS[0], "RoMA's predators vs scratch prey", "C0"),
+                            (CROSS[1], "scratch predators vs RoMA's prey", "C3")):
+            v = [t[size][str(st)][k] for st in stages]
+            ax.errorbar(stages, [x["median"] for x in v],
+                        yerr=[[x["median"] - x["min"] for x in v],
+                              [x["max"] - x["median"] for x in v]],
+                        marker="o", capsize=3, c=c, label=label)
+        ax.set_xlabel("training episodes after the join")
+        ax.set_ylabel("prey touches per episode (median, min–max)")
+        ax.set_title(f"Predator-Prey 3v1 → {size}")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "table1.png", dpi=110)
+    plt.close(fig)
 
 
 # ---------------------------------------------------------------------------- fig 7
@@ -326,6 +398,16 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
                     for s in spec["from"]) else "partial: from the Few-Shot runs so far"
                 plot_fig7(doc, spec["from"], out_dir)
             continue
+        if spec["kind"] == "pp":
+            have, want = completeness(entry, spec)
+            entry["status"] = "complete" if have == want else f"incomplete: {have}/{want} runs"
+            entry["results"] = table1_summary(entry)
+            entry["target"] = "the paper's own measure: prey touches per episode"
+            entry["verdict"], entry["why"] = (verdict_table1(entry["results"])
+                                              if have == want else (None, None))
+            if any(entry["results"].values()):
+                plot_table1({k: v for k, v in entry["results"].items() if v}, out_dir)
+            continue
         base = spec["roma"][0]
         table = {}
         for size, by_method in entry["runs"].items():
@@ -362,6 +444,11 @@ def finish(doc: dict, experiments: dict, path: Path) -> None:
         if entry.get("why"):
             print("   " + entry["why"])
         for size, t in (entry.get("results") or {}).items():
+            if entry["spec"]["kind"] == "pp":
+                for st, row in t.items():
+                    print(f"   {size} stage {st}: " + ", ".join(
+                        f"{k} {row[k]['median']:.2f}" for k in CROSS))
+                continue
             if not isinstance(t, dict) or "methods" not in t:
                 continue
             for m, row in t["methods"].items():

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 from model_probes import frozen_digest, selectors
-from pretrain_2g2r import FH_2G2R, model_config, weights_path
+from pretrain_2g2r import FH_2G2R, PP_3V1, PRETRAINED, SETTINGS, model_config, weights_path
 
 EVAL_SEED = 10_000
 CONFIRM_SEED = 20_000
@@ -65,14 +65,17 @@ def fh_config(size: str) -> dict:
 
 # ---------------------------------------------------------------------------- building
 def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
-               training: dict | None = None):
-    """The seed's 2g2r model ``model`` in a fresh algorithm (empty replay; exploration
-    at the pretraining's final ε = 0.05); ``training``: more training settings."""
-    path = weights_path(seed, algo=model)
+               training: dict | None = None, env: str = "finding_home"):
+    """The seed's pretrained model ``model`` (2g2r; Predator-Prey: 3v1) in a fresh
+    algorithm (empty replay; exploration at the pretraining's final ε = 0.05);
+    ``training``: more training settings."""
+    setting, env_config = SETTINGS[env]
+    path = weights_path(seed, algo=model, setting=setting)
     if not path.exists():
-        raise SystemExit(f"no 2g2r {model} model for seed {seed} ({path}); run `python "
-                         f"benchmarks/pretrain_2g2r.py --algo {model} --seeds {seed}`")
-    algo = (model_config(model).environment("finding_home", env_config=dict(FH_2G2R))
+        raise SystemExit(f"no {setting} {model} model for seed {seed} ({path}); run `python "
+                         f"benchmarks/pretrain_2g2r.py --algo {model} --env {env} --seeds "
+                         f"{seed}`")
+    algo = (model_config(model).environment(env, env_config=dict(env_config))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
             .training(exploration_initial_epsilon=0.05, **(training or {}))
             .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
@@ -228,3 +231,112 @@ def leave_run(method: str, seed: int, target: float, cap: int, args) -> dict:
                              cap, args, f"leave {method} seed {seed}", min_episodes)
     finally:
         algo.stop()
+
+
+# ---------------------------------------------------------------------------- Table I
+def pp_config(size: str) -> dict:
+    """"5v1" -> Predator-Prey with 5 predators and the 3v1 model's prey and obstacles."""
+    m = re.fullmatch(r"(\d+)v1", size)
+    if not m:
+        raise ValueError(f"size {size!r} is not allowed; use '<predators>v1', e.g. '4v1'")
+    return {**PP_3V1, "num_predators": int(m.group(1))}
+
+
+def snapshot_path(method: str, size: str, seed: int, stage: int):
+    return PRETRAINED / "table1" / f"{method}_{size}_seed{seed}_ep{stage}.pkl"
+
+
+class TeamsFrom:
+    """A module stand-in for `play_episodes` that plays each team with its own module,
+    {team: module}: the trained predators of one run against the prey of another."""
+
+    def __init__(self, by_team: dict):
+        self.by_team = by_team
+
+    def __contains__(self, agent_id) -> bool:
+        m = self.by_team.get(agent_id.rsplit("_", 1)[0])
+        return m is not None and agent_id in m
+
+    def forward_inference(self, batch: dict) -> dict:
+        out = {}
+        for team, module in self.by_team.items():
+            part = {a: b for a, b in batch.items() if a.rsplit("_", 1)[0] == team}
+            if part:
+                out.update(module.forward_inference(part))
+        return out
+
+
+def pp_run(method: str, size: str, seed: int, stages, args) -> dict:
+    """Table I, one side: "ours" = the seed's 3v1 RoMA model with the new predators joined
+    (few-shot for 1000 episodes, then fine-tuning); "scratch" = a fresh RoMA model at
+    ``size``. Both train to the last stage; at each stage the weights are kept (for the
+    cross-play) and the touches against the scripted opponents are recorded."""
+    from rllib_roma import RoMAConfig
+    from rllib_roma.evaluation import evaluate
+
+    env_config = pp_config(size)
+    if method == "ours":
+        algo = pretrained("RoMA", seed, args.num_envs,
+                          {"adaptation_mode": "few_shot_fine_tune",
+                           "few_shot_episodes": FINE_TUNE_AFTER}, env="predator_prey")
+        algo.add_agents("predator", env_config["num_predators"] - PP_3V1["num_predators"])
+    else:
+        steps = min(SCRATCH_EXPLORATION_STEPS, max(stages) * EPISODE_STEPS // 2)
+        algo = (RoMAConfig().environment("predator_prey", env_config=env_config)
+                .env_runners(num_env_runners=0, num_envs_per_env_runner=args.num_envs)
+                .training(exploration_timesteps=steps).debugging(seed=seed)).build_algo()
+    module = algo.learner_group._learner.module
+    start, t0, train_s, out = algo.dynamic_agents.episodes, time.perf_counter(), 0.0, {}
+    try:
+        for stage in sorted(stages):
+            while algo.dynamic_agents.episodes - start < stage:
+                t = time.perf_counter()
+                algo.train()
+                train_s += time.perf_counter() - t
+            state = algo.learner_group.get_state(components="learner/rl_module")
+            path = snapshot_path(method, size, seed, stage)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(pickle.dumps(state["learner"]["rl_module"]))
+            vs = {f"touches_vs_scripted_{other}": evaluate(
+                      module, "predator_prey", env_config, episodes=args.eval_episodes,
+                      seed=EVAL_SEED, scripted_teams=(other,))["touches"]
+                  for other in ("prey", "predator")}
+            out[str(stage)] = {"episodes": algo.dynamic_agents.episodes - start,
+                               "train_seconds": round(train_s, 1), **vs}
+            print(f"[table1 {method} {size} seed {seed}] stage {stage}: {out[str(stage)]}",
+                  flush=True)
+        return {"stages": out, "wall_seconds": round(time.perf_counter() - t0, 1)}
+    finally:
+        algo.stop()
+
+
+def pp_cross(size: str, seed: int, stages, args) -> dict:
+    """Touches per episode, at each stage: ours' predators against scratch's prey, and
+    scratch's predators against ours' prey (``confirm_episodes`` fixed seeds)."""
+    from rllib_roma import RoMAConfig
+    from rllib_roma.evaluation import play_episodes
+
+    env_config = pp_config(size)
+    algos = {m: (RoMAConfig().environment("predator_prey", env_config=env_config)
+                 .env_runners(num_env_runners=0).debugging(seed=seed)).build_algo()
+             for m in ("ours", "scratch")}
+    try:
+        out = {}
+        for stage in sorted(stages):
+            modules = {}
+            for m, algo in algos.items():
+                algo.load_module_weights(pickle.loads(
+                    snapshot_path(m, size, seed, stage).read_bytes()))
+                modules[m] = algo.learner_group._learner.module
+            out[str(stage)] = {
+                f"{pred}_predators_vs_{prey}_prey": float(np.mean(play_episodes(
+                    TeamsFrom({"predator": modules[pred], "prey": modules[prey]}),
+                    "predator_prey", env_config, args.confirm_episodes,
+                    CONFIRM_SEED)["touches"]))
+                for pred, prey in (("ours", "scratch"), ("scratch", "ours"))}
+            print(f"[table1 cross {size} seed {seed}] stage {stage}: {out[str(stage)]}",
+                  flush=True)
+        return {"stages": out}
+    finally:
+        for algo in algos.values():
+            algo.stop()
