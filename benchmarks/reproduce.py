@@ -14,9 +14,8 @@ Rules (the issue's, written out in docs/reproduction.md):
   seed for every method; the leave on the team score at 2g1r, target 0.9 × the seed's
   team score at 2g2r before the leave;
 * every method runs to its target (confirmed on other seeds) or to its cap: RoMA's own
-  methods to ``--roma-cap``; the others to ≥ 10× the episodes the slowest RoMA method
-  needed (max over seeds), and never less than ``--min-cap``; a capped figure is a lower
-  bound;
+  methods to ``--roma-cap``; the others to 10× the episodes that the seed's slowest RoMA
+  method needed, and never less than ``--min-cap``; a capped figure is a lower bound;
 * evaluation every ``--eval-every`` (≤ 50) episodes, greedy, fixed seeds;
 * each finished run is written to ``benchmarks/results/reproduction.json`` at once; a run
   that is there is not run again (a stopped command continues where it ended).
@@ -67,19 +66,20 @@ EXPERIMENTS = {
 
 
 # ---------------------------------------------------------------------------- caps
-def cap_for_others(entry: dict, size: str, args) -> int | None:
-    """≥ 10× the episodes the slowest RoMA method needed at ``size`` (a capped RoMA run
-    counts with its cap), never below ``--min-cap``; None while RoMA runs are missing."""
+def cap_for_others(entry: dict, size: str, seed: int, args) -> int | None:
+    """≥ 10× the episodes that the seed's slowest RoMA method needed at ``size`` (a capped
+    RoMA run counts with its cap), never below ``--min-cap``, rounded up to whole
+    evaluation intervals; None while the seed's RoMA runs are missing. Per seed, so that
+    every seed's ratio can show at least 10×."""
     spec = EXPERIMENTS[entry["name"]]
     needed = []
     for m in spec["roma"]:
-        runs = entry["runs"].get(size, {}).get(m, {})
-        if any(str(s) not in runs for s in args.seeds):
+        run = entry["runs"].get(size, {}).get(m, {}).get(str(seed))
+        if run is None:
             return None
-        needed += [r["episodes_to_target"] if r["episodes_to_target"] is not None
-                   else r["cap"] for r in runs.values()]
-    slowest = max(max(needed), args.eval_every)
-    cap = max(10 * slowest, args.min_cap)
+        needed.append(run["episodes_to_target"] if run["episodes_to_target"] is not None
+                      else run["cap"])
+    cap = max(10 * max(max(needed), args.eval_every), args.min_cap)
     return int(math.ceil(cap / args.eval_every) * args.eval_every)
 
 
@@ -189,16 +189,19 @@ class Driver:
                     if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
         jobs = []
         for size in spec["sizes"]:
-            cap = self.args.roma_cap if stage == "roma" else \
-                cap_for_others(entry, size, self.args)
-            if cap is None:
-                print(f"[{name}] {size}: RoMA runs missing, the others' cap is not known "
-                      "yet", flush=True)
-                continue
-            entry.setdefault("caps", {}).setdefault(size, {})[stage] = cap
-            jobs += [(name, size, method, seed, cap) for method in spec[stage]
-                     for seed in self.args.seeds
-                     if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
+            for seed in self.args.seeds:
+                cap = self.args.roma_cap if stage == "roma" else \
+                    cap_for_others(entry, size, seed, self.args)
+                if cap is None:
+                    print(f"[{name}] {size} seed {seed}: RoMA runs missing, the others' cap "
+                          "is not known yet", flush=True)
+                    continue
+                caps = entry.setdefault("caps", {}).setdefault(size, {})
+                if not isinstance(caps.get(stage), dict):       # v1 of this file: one cap
+                    caps[stage] = {}
+                caps[stage][str(seed)] = cap
+                jobs += [(name, size, method, seed, cap) for method in spec[stage]
+                         if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
         return jobs
 
     def one(self, job):
