@@ -30,6 +30,7 @@ import json
 import math
 import os
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -126,7 +127,7 @@ class Driver:
     """Runs an experiment's missing runs and keeps the JSON up to date."""
 
     def __init__(self, args, path: Path):
-        self.args, self.path = args, path
+        self.args, self.path, self.lock = args, path, threading.RLock()
         self.doc = json.loads(path.read_text()) if path.exists() else {}
         self.doc.setdefault("targets", {})
         self.doc.setdefault("experiments", {})
@@ -148,7 +149,12 @@ class Driver:
         self.doc["settings"] = self.settings
 
     def save(self):
-        self.path.write_text(json.dumps(self.doc, indent=1))
+        """Writes the JSON (whole, then renamed: a kill never leaves half a file). Runs
+        finish in pool threads: every change to ``doc`` and every save holds the lock."""
+        with self.lock:
+            tmp = self.path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(self.doc, indent=1))
+            tmp.replace(self.path)
 
     def pool_map(self, fn, jobs):
         with ThreadPoolExecutor(self.args.parallel) as pool:
@@ -165,13 +171,14 @@ class Driver:
 
         def one(seed):
             level = self.run("level", "old", seed)
-            self.doc["targets"][str(seed)] = {
-                "old_agent_level": level["eval"]["newcomer_score"],
-                "old_agent_level_confirm_seeds": level["confirm_seeds"]["newcomer_score"],
-                "join_target": 0.9 * level["eval"]["newcomer_score"],
-                "team_score_2g2r": level["eval"]["team_score"],
-                "leave_target": 0.9 * level["eval"]["team_score"], "measures": level}
-            self.save()
+            with self.lock:
+                self.doc["targets"][str(seed)] = {
+                    "old_agent_level": level["eval"]["newcomer_score"],
+                    "old_agent_level_confirm_seeds": level["confirm_seeds"]["newcomer_score"],
+                    "join_target": 0.9 * level["eval"]["newcomer_score"],
+                    "team_score_2g2r": level["eval"]["team_score"],
+                    "leave_target": 0.9 * level["eval"]["team_score"], "measures": level}
+                self.save()
         self.pool_map(one, todo)
 
     def jobs(self, name, stage) -> list[tuple]:
@@ -207,24 +214,24 @@ class Driver:
     def one(self, job):
         name, size, method, seed, cap = job
         entry = self.doc["experiments"][name]
-        runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
-        if method == "few_shot_fine_tune":
-            same = same_as_few_shot(entry, size, seed)
-            if same:
-                runs[str(seed)] = same
-                return self.save()
-        if EXPERIMENTS[name]["kind"] == "pp":
+        with self.lock:
+            runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
+            same = same_as_few_shot(entry, size, seed) \
+                if method == "few_shot_fine_tune" else None
+        if same:
+            result = same
+        elif EXPERIMENTS[name]["kind"] == "pp":
             kind, what = method.split(":") if ":" in method else ("pp", method)
-            runs[str(seed)] = {**self.run(kind, what, seed, size),
-                               "command": self.doc.get("command")}
-            return self.save()
-        targets = self.doc["targets"][str(seed)]
-        if EXPERIMENTS[name]["kind"] == "leave":
-            result = self.run("leave", method, seed, size, targets["leave_target"], cap)
+            result = self.run(kind, what, seed, size)
         else:
-            result = self.run("join", method, seed, size, targets["join_target"], cap)
-        runs[str(seed)] = {**result, "command": self.doc.get("command")}
-        self.save()
+            targets = self.doc["targets"][str(seed)]
+            kind = "leave" if EXPERIMENTS[name]["kind"] == "leave" else "join"
+            result = self.run(kind, method, seed, size,
+                              targets[f"{kind}_target"], cap)
+        with self.lock:
+            runs[str(seed)] = result if same else {**result,
+                                                   "command": self.doc.get("command")}
+            self.save()
 
     def experiments(self, names):
         """The targets, then every RoMA run of ``names`` (Few-Shot before Few-Shot +
