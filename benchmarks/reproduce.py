@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from reproduce_report import finish  # noqa: E402
+from reproduce_report import finish, markdown  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
 from worker_process import run_worker  # noqa: E402
 
@@ -283,6 +283,8 @@ def main(argv=None):
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--summarize-only", action="store_true")
+    p.add_argument("--markdown", action="store_true",
+                   help="with --summarize-only: also print the tables as markdown")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--worker-size", help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -300,7 +302,9 @@ def main(argv=None):
         p.error(f"experiment(s) {unknown} unknown; allowed: {', '.join(EXPERIMENTS)}")
     path = Path(args.out)
     if args.summarize_only:
-        return finish(json.loads(path.read_text()), EXPERIMENTS, path)
+        doc = json.loads(path.read_text())
+        finish(doc, EXPERIMENTS, path)
+        return print("\n" + markdown(doc)) if args.markdown else None
     names = list(EXPERIMENTS) if args.all else args.experiments
     if not names:
         p.error(f"name an experiment ({', '.join(EXPERIMENTS)}) or pass --all")

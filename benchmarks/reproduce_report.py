@@ -460,3 +460,48 @@ def finish(doc: dict, experiments: dict, path: Path) -> None:
             for k, r in t["ratios"].items():
                 print(f"   {size} {k}: {_fmt_ratio(r)} per seed "
                       f"{ {s: v['ratio'] for s, v in r['per_seed'].items()} }")
+
+
+# ---------------------------------------------------------------------------- markdown
+def _eps(row, s) -> str:
+    e = row["episodes_to_target"][s]
+    return ("≥ " if row["capped"][s] else "") + f"{e:.0f}"
+
+
+def markdown(doc: dict) -> str:
+    """The verdict table and one table per experiment, for docs/reproduction.md."""
+    lines = ["| experiment | status | verdict | why |", "|---|---|---|---|"]
+    for name, entry in doc["experiments"].items():
+        lines.append(f"| {name} | {entry.get('status')} | {entry.get('verdict') or '—'} | "
+                     f"{entry.get('why') or '—'} |")
+    for name, entry in doc["experiments"].items():
+        res = entry.get("results") or {}
+        if entry["spec"]["kind"] in ("join", "leave"):
+            key = "final_team_score" if entry["spec"]["kind"] == "leave" else \
+                "final_newcomer_score"
+            for size, t in res.items():
+                seeds = sorted({s for row in t["methods"].values()
+                                for s in row["episodes_to_target"]})
+                lines += ["", f"**{name}, {size}** (episodes to target per seed "
+                          f"{' / '.join(seeds)}; ≥: capped, a lower bound)", "",
+                          "| method | episodes to target | median | training s to target "
+                          "(median) | final score (median) | final team score (median) | "
+                          "ratio to " + entry["spec"]["roma"][0] + " (median) |",
+                          "|---|---|---|---|---|---|---|"]
+                for m, row in t["methods"].items():
+                    r = t["ratios"].get(f"{m}/{entry['spec']['roma'][0]}")
+                    lines.append(
+                        f"| {LABELS.get(m, m)}{' (= Few-Shot)' if row['same_as'] else ''} | "
+                        + " / ".join(_eps(row, s) for s in seeds if s in row["capped"])
+                        + f" | {'≥ ' if row['median_is_lower_bound'] else ''}"
+                        f"{row['episodes_to_target_median']['median']:.0f} | "
+                        f"{row['train_seconds_to_target']['median']:.0f} | "
+                        f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
+                        f"{_fmt_ratio(r) if r else '—'} |")
+        elif entry["spec"]["kind"] == "pp":
+            for size, t in res.items():
+                for st, row in t.items():
+                    lines.append(f"- {size}, {st} episodes: RoMA's predators vs scratch prey "
+                                 f"{row[CROSS[0]]['median']:.2f}, scratch predators vs "
+                                 f"RoMA's prey {row[CROSS[1]]['median']:.2f} touches")
+    return "\n".join(lines)
