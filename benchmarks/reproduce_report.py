@@ -253,39 +253,51 @@ def plot_table1(t: dict, out_dir: Path) -> None:
 
 # ---------------------------------------------------------------------------- fig 7
 def selector_matches(doc: dict, sources) -> dict:
-    """Per newcomer of every Few-Shot run: does the argmax of its policy / value selector
-    equal the argmax of its old teammates' mean selector (its true type)? And do the old
-    agents themselves separate by type?"""
-    from model_probes import old_selectors_by_type, selector_match
+    """Per newcomer of every Few-Shot run and per network: does the argmax of its selector
+    equal its old teammates' block (``match``), and is that block also not the other
+    team's (``type_recovered``: only then do the selectors tell the types apart)? And do
+    the old agents themselves separate by type?"""
+    from model_probes import old_selectors_by_type, team_blocks
 
-    matches, old_sep, n_runs = {"policy": [], "value": []}, {"policy": [], "value": []}, 0
+    nets = ("policy", "value")
+    match, recovered, old_sep = ({n: [] for n in nets} for _ in range(3))
+    n_runs = 0
     for name in sources:
         for by_method in doc["experiments"].get(name, {}).get("runs", {}).values():
             for run in by_method.get("few_shot", {}).values():
                 n_runs += 1
-                for m in selector_match(run).values():
-                    for net in matches:
-                        matches[net].append(m[net])
-                sep = old_selectors_by_type(run["selectors"], run["newcomers"])
-                for net in old_sep:
-                    old_sep[net].append(sep[net])
-    return {"runs": n_runs, "newcomers": len(matches["policy"]),
-            "match_fraction": {k: float(np.mean(v)) if v else None
-                               for k, v in matches.items()},
-            "old_agents_separate_fraction": {k: float(np.mean(v)) if v else None
-                                             for k, v in old_sep.items()}}
+                sel, new = run["selectors"], run["newcomers"]
+                old = {t: [a for a in sel if a.startswith(t + "_") and a not in new]
+                       for t in ("green", "red")}
+                for net in nets:
+                    blocks = {t: team_blocks(sel, agents, net) for t, agents in old.items()}
+                    for a in new:
+                        team = a.rsplit("_", 1)[0]
+                        other = "red" if team == "green" else "green"
+                        hit = int(np.argmax(sel[a][net])) == blocks[team]
+                        match[net].append(hit)
+                        recovered[net].append(hit and blocks[team] != blocks[other])
+                    old_sep[net].append(old_selectors_by_type(sel, new)[net])
+
+    def frac(d):
+        return {k: float(np.mean(v)) if v else None for k, v in d.items()}
+
+    return {"runs": n_runs, "newcomers": len(match["policy"]), "match_fraction": frac(match),
+            "type_recovered_fraction": frac(recovered),
+            "old_agents_separate_fraction": frac(old_sep)}
 
 
 def verdict_fig7(sel: dict) -> tuple[str, str]:
-    f = sel["match_fraction"]
+    m, r = sel["match_fraction"], sel["type_recovered_fraction"]
     o = sel["old_agents_separate_fraction"]
-    why = (f"argmax of the newcomers' selectors matches their true team in {f['policy']:.0%}"
-           f" (policy) / {f['value']:.0%} (value) of {sel['newcomers']} newcomers; the old "
-           f"agents' selectors separate by team in {o['policy']:.0%} / {o['value']:.0%} of "
-           f"{sel['runs']} runs (chance: 50%).")
-    if min(f.values()) >= 0.9:
+    why = (f"of {sel['newcomers']} newcomers, the selector's argmax is its team's block in "
+           f"{m['policy']:.0%} (policy) / {m['value']:.0%} (value), and a block that tells "
+           f"the teams apart in {r['policy']:.0%} / {r['value']:.0%}; the old agents' "
+           f"selectors separate by team in {o['policy']:.0%} / {o['value']:.0%} of "
+           f"{sel['runs']} runs.")
+    if min(r.values()) >= 0.9:
         return "reproduced", why
-    if max(f.values()) >= 0.75:
+    if max(r.values()) >= 0.75:
         return "partially", why
     return "not_reproduced", why
 
@@ -384,6 +396,10 @@ def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
 def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
     """Tables and verdicts into ``doc``; the PNGs into ``out_dir``."""
     eval_every = doc["settings"]["eval_every"]
+    for name, spec in experiments.items():            # Fig. 7 comes with its sources
+        if spec["kind"] == "derived" and any(s in doc["experiments"] for s in spec["from"]):
+            doc["experiments"].setdefault(name, {"name": name, "runs": {}, "spec": spec,
+                                                 "seeds": []})
     for name, entry in doc["experiments"].items():
         spec = experiments[name]
         paper_key = name.split("_")[0]
@@ -394,8 +410,12 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
             if sel["newcomers"]:
                 entry["verdict"], entry["why"] = verdict_fig7(sel)
                 entry["status"] = "complete" if all(
-                    doc["experiments"].get(s, {}).get("status") == "complete"
-                    for s in spec["from"]) else "partial: from the Few-Shot runs so far"
+                    len(doc["experiments"][s]["runs"].get(size, {}).get("few_shot", {}))
+                    == len(doc["experiments"][s]["seeds"])
+                    for s in spec["from"] if s in doc["experiments"]
+                    for size in experiments[s]["sizes"]) and all(
+                    s in doc["experiments"] for s in spec["from"]) \
+                    else "partial: from the Few-Shot runs so far"
                 plot_fig7(doc, spec["from"], out_dir)
             continue
         if spec["kind"] == "pp":
