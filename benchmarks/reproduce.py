@@ -84,6 +84,18 @@ def cap_for_others(entry: dict, size: str, seed: int, args) -> int | None:
     return int(math.ceil(cap / args.eval_every) * args.eval_every)
 
 
+def same_run_elsewhere(doc, name, size, method, seed) -> dict | None:
+    """The same join run (size, method, seed, RoMA's cap) done for another experiment
+    (Fig. 6's Few-Shot is Fig. 4a's): reused, not run twice."""
+    for other, entry in doc["experiments"].items():
+        run = entry.get("runs", {}).get(size, {}).get(method, {}).get(str(seed))
+        if other != name and run and not run.get("same_as") \
+                and EXPERIMENTS[other]["kind"] == "join" \
+                and method in EXPERIMENTS[other]["roma"] and method in EXPERIMENTS[name]["roma"]:
+            return {**run, "same_as": f"{other}/{method}"}
+    return None
+
+
 def same_as_few_shot(entry, size, seed) -> dict | None:
     """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
     same seed, the same settings and the same frozen set until then. Where Few-Shot reached
@@ -218,6 +230,8 @@ class Driver:
             runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
             same = same_as_few_shot(entry, size, seed) \
                 if method == "few_shot_fine_tune" else None
+            if same is None and EXPERIMENTS[name]["kind"] == "join":
+                same = same_run_elsewhere(self.doc, name, size, method, seed)
         if same:
             result = same
         elif EXPERIMENTS[name]["kind"] == "pp":
