@@ -314,7 +314,7 @@ def plot_curves(entry: dict, key: str, name: str, ylabel: str, out_dir: Path) ->
     for ax, size in zip(axes[0], sizes, strict=True):
         for m, runs in entry["runs"][size].items():
             for i, (_, r) in enumerate(sorted(runs.items())):
-                if r.get("same_as"):
+                if r.get("same_as") == "few_shot":      # Few-Shot + Fine-Tune = Few-Shot's
                     continue
                 x = [p["episodes"] for p in r["curve"]]
                 y = [p[key] for p in r["curve"]]
