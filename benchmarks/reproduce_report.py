@@ -325,8 +325,8 @@ def plot_curves(entry: dict, key: str, name: str, ylabel: str, out_dir: Path) ->
         targets = [r["target"] for runs in entry["runs"][size].values()
                    for r in runs.values()]
         ax.axhline(float(np.median(targets)), ls="--", c="gray", label="target (median seed)")
-        ax.set_xscale("symlog", linthresh=100)
-        ax.set_xlabel("episodes since the change (symlog); dot: target reached, confirmed")
+        ax.set_xscale("symlog", linthresh=1000)   # linear to 1000, then log
+        ax.set_xlabel("episodes since the change (linear to 1000, then log); dot: target reached")
         ax.set_ylabel(ylabel)
         ax.set_title(f"{name}: {size}, one line per seed")
         ax.legend(fontsize=7)
