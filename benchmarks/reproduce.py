@@ -272,6 +272,15 @@ class Driver:
                 and str(seed) not in entry["runs"][size].get("cross:table1", {})]
 
 
+def write_docs(path: Path, tables: str) -> None:
+    start, end = "<!-- results:start -->", "<!-- results:end -->"
+    text = path.read_text()
+    if start not in text or end not in text:
+        raise SystemExit(f"{path} has no {start} ... {end} lines to put the tables between")
+    head, rest = text.split(start, 1)
+    path.write_text(f"{head}{start}\n{tables}\n{end}{rest.split(end, 1)[1]}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("experiments", nargs="*", metavar="EXPERIMENT",
@@ -299,6 +308,9 @@ def main(argv=None):
     p.add_argument("--summarize-only", action="store_true")
     p.add_argument("--markdown", action="store_true",
                    help="with --summarize-only: also print the tables as markdown")
+    p.add_argument("--docs", metavar="FILE.md",
+                   help="with --summarize-only: put the markdown tables into FILE.md, "
+                        "between its <!-- results:start --> and <!-- results:end --> lines")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--worker-size", help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
@@ -318,6 +330,8 @@ def main(argv=None):
     if args.summarize_only:
         doc = json.loads(path.read_text())
         finish(doc, EXPERIMENTS, path)
+        if args.docs:
+            write_docs(Path(args.docs), markdown(doc))
         return print("\n" + markdown(doc)) if args.markdown else None
     names = list(EXPERIMENTS) if args.all else args.experiments
     if not names:
