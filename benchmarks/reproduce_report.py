@@ -403,6 +403,9 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
     for name, entry in doc["experiments"].items():
         spec = experiments[name]
         paper_key = name.split("_")[0]
+        entry["run_seconds_total"] = round(sum(
+            r.get("wall_seconds", 0) for by_m in entry.get("runs", {}).values()
+            for runs in by_m.values() for r in runs.values() if not r.get("same_as")), 1)
         entry["paper_claim"] = PAPER[paper_key]
         if spec["kind"] == "derived":
             sel = selector_matches(doc, spec["from"])
@@ -490,10 +493,12 @@ def _eps(row, s) -> str:
 
 def markdown(doc: dict) -> str:
     """The verdict table and one table per experiment, for docs/reproduction.md."""
-    lines = ["| experiment | status | verdict | why |", "|---|---|---|---|"]
+    lines = ["| experiment | status | verdict | why | run time (sum of its runs) |",
+             "|---|---|---|---|---|"]
     for name, entry in doc["experiments"].items():
         lines.append(f"| {name} | {entry.get('status')} | {entry.get('verdict') or '—'} | "
-                     f"{entry.get('why') or '—'} |")
+                     f"{entry.get('why') or '—'} | "
+                     f"{entry.get('run_seconds_total', 0) / 3600:.1f} h |")
     for name, entry in doc["experiments"].items():
         res = entry.get("results") or {}
         if entry["spec"]["kind"] in ("join", "leave"):
