@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from model_probes import (  # noqa: E402
     frozen_digest,
     old_selectors_by_type,
+    plot_selector_scatter,
     selector_match,
     selectors,
 )
@@ -232,28 +233,9 @@ def plot(out, stem="few_shot"):
             if v == "search" for r in by_s.values()]
     if not runs:
         return
-    rng = np.random.default_rng(0)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-    for ax, net, title in ((axes[0], "value", "(a) value candidate selectors"),
-                           (axes[1], "policy", "(b) policy candidate selectors")):
-        for run in runs:
-            for a, s in run["selectors"].items():
-                new = a in run["newcomers"]
-                x, y = np.array(s[net][:2]) + rng.normal(0, 0.01, 2)
-                ax.scatter(x, y, c="green" if a.startswith("green") else "red",
-                           marker="^" if new else "o", alpha=0.7,
-                           edgecolors="black" if new else "none")
-        ax.set_xlabel("weight of block 0")
-        ax.set_ylabel("weight of block 1")
-        ax.set_title(title)
-    axes[1].scatter([], [], c="gray", marker="o", label="old agent")
-    axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
-    axes[1].legend(fontsize=8)
-    fig.suptitle("Selectors after softmax, 'search' start, all sizes and seeds (jittered)")
-    fig.tight_layout()
     name = "selectors.png" if stem == "few_shot" else f"{stem}_selectors.png"
-    fig.savefig(RESULTS / name, dpi=110)
-    plt.close(fig)
+    plot_selector_scatter(runs, "Selectors after softmax, 'search' start, all sizes and "
+                          "seeds (jittered)", RESULTS / name)
 
 
 def pretrained_selectors(tags, seeds):

@@ -64,3 +64,34 @@ def old_selectors_by_type(sel, newcomers) -> dict:
         out[net] = all(len(b) == 1 for b in blocks.values()) and \
             blocks["green"] != blocks["red"]
     return out
+
+
+def plot_selector_scatter(runs, title: str, path) -> None:
+    """The paper's Fig. 7: every agent's selectors after softmax (block 0 vs block 1
+    weight, jittered), coloured by true team; newcomers as outlined triangles."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(0)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, net, name in ((axes[0], "value", "(a) value candidate selectors"),
+                          (axes[1], "policy", "(b) policy candidate selectors")):
+        for run in runs:
+            for a, s in run["selectors"].items():
+                new = a in run["newcomers"]
+                x, y = np.array(s[net][:2]) + rng.normal(0, 0.01, 2)
+                ax.scatter(x, y, c="green" if a.startswith("green") else "red",
+                           marker="^" if new else "o", alpha=0.7,
+                           edgecolors="black" if new else "none")
+        ax.set_xlabel("weight of block 0")
+        ax.set_ylabel("weight of block 1")
+        ax.set_title(name)
+    axes[1].scatter([], [], c="gray", marker="o", label="old agent")
+    axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
+    axes[1].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -361,35 +361,13 @@ def plot_fig5(table: dict, out_dir: Path) -> None:
 
 
 def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
-    import matplotlib
+    from model_probes import plot_selector_scatter
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rng = np.random.default_rng(0)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-    for ax, net, title in ((axes[0], "value", "(a) value candidate selectors"),
-                           (axes[1], "policy", "(b) policy candidate selectors")):
-        for name in sources:
-            for by_method in doc["experiments"].get(name, {}).get("runs", {}).values():
-                for run in by_method.get("few_shot", {}).values():
-                    for a, s in run["selectors"].items():
-                        new = a in run["newcomers"]
-                        x, y = np.array(s[net][:2]) + rng.normal(0, 0.01, 2)
-                        ax.scatter(x, y, c="green" if a.startswith("green") else "red",
-                                   marker="^" if new else "o", alpha=0.7,
-                                   edgecolors="black" if new else "none")
-        ax.set_xlabel("weight of block 0")
-        ax.set_ylabel("weight of block 1")
-        ax.set_title(title)
-    axes[1].scatter([], [], c="gray", marker="o", label="old agent")
-    axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
-    axes[1].legend(fontsize=8)
-    fig.suptitle("Selectors after softmax at the end of Few-Shot (Fig. 4a runs, jittered; "
-                 "colour = true team)")
-    fig.tight_layout()
-    fig.savefig(out_dir / "fig7.png", dpi=110)
-    plt.close(fig)
+    runs = [run for name in sources
+            for by_method in doc["experiments"].get(name, {}).get("runs", {}).values()
+            for run in by_method.get("few_shot", {}).values()]
+    plot_selector_scatter(runs, "Selectors after softmax at the end of Few-Shot (Fig. 4a "
+                          "runs, jittered; colour = true team)", out_dir / "fig7.png")
 
 
 # ---------------------------------------------------------------------------- finish
