@@ -60,7 +60,9 @@ def method_summary(runs: dict) -> dict:
         "episodes_to_target": {s: e for s, (e, _) in eps.items()},
         "capped": {s: lb for s, (_, lb) in eps.items()},
         "episodes_to_target_median": _median_range([e for e, _ in eps.values()]),
-        "median_is_lower_bound": bool(np.median([lb for _, lb in eps.values()]) > 0),
+        # A capped value at or below the median could lift it: then it is a lower bound.
+        "median_is_lower_bound": any(lb and e <= np.median([x for x, _ in eps.values()])
+                                     for e, lb in eps.values()),
         "train_seconds_to_target": _median_range(secs),
         "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
         "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
