@@ -1,0 +1,120 @@
+"""The reproduction's bookkeeping: caps, lower bounds, ratios and verdicts are functions of
+the runs' JSON (benchmarks/reproduce.py, reproduce_report.py), and each can come out either
+way."""
+
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import reproduce  # noqa: E402
+import reproduce_report as report  # noqa: E402
+
+
+def run(episodes, cap=3000, final=0.8, team=1.0):
+    """One run as reproduce_runs writes it; ``episodes=None``: capped before the target."""
+    return {"episodes_to_target": episodes, "cap": cap, "key": "newcomer_score",
+            "train_seconds_to_target": None if episodes is None else 10.0 * episodes,
+            "train_seconds": 10.0 * cap, "final": {"newcomer_score": final,
+                                                   "team_score": team}}
+
+
+def join_table(size, runs_by_method, eval_every=50):
+    return {size: {"methods": {m: report.method_summary(r)
+                               for m, r in runs_by_method.items()},
+                   "ratios": report.ratios(runs_by_method, "few_shot", eval_every)}}
+
+
+ARGS = SimpleNamespace(eval_every=50, min_cap=2000)
+
+
+def entry(name, size, roma_runs):
+    return {"name": name, "runs": {size: roma_runs}}
+
+
+def test_cap_is_ten_times_the_seeds_slowest_roma_method_on_whole_intervals():
+    e = entry("fig4a_3g3r", "3g3r", {"few_shot": {"0": run(352)},
+                                     "few_shot_fine_tune": {"0": run(952)}})
+    assert reproduce.cap_for_others(e, "3g3r", 0, ARGS) == 9550   # 9520 -> next multiple of 50
+    # a capped RoMA run counts with its cap
+    e["runs"]["3g3r"]["few_shot"]["0"] = run(None, cap=3000)
+    assert reproduce.cap_for_others(e, "3g3r", 0, ARGS) == 30000
+    # never below --min-cap, also when RoMA is at the target from the start
+    e["runs"]["3g3r"] = {"few_shot": {"0": run(0)}, "few_shot_fine_tune": {"0": run(0)}}
+    assert reproduce.cap_for_others(e, "3g3r", 0, ARGS) == 2000
+    # unknown while a RoMA run of that seed is missing
+    assert reproduce.cap_for_others(e, "3g3r", 1, ARGS) is None
+
+
+def test_a_capped_run_counts_with_its_cap_and_makes_the_median_a_lower_bound():
+    s = report.method_summary({"0": run(4052, cap=9550), "1": run(None, cap=3550),
+                               "2": run(5100, cap=9550)})
+    assert s["episodes_to_target"] == {"0": 4052, "1": 3550, "2": 5100}
+    assert s["capped"] == {"0": False, "1": True, "2": False}
+    assert s["episodes_to_target_median"]["median"] == 4052
+    assert s["median_is_lower_bound"]            # the capped 3550 could lift the median
+    s = report.method_summary({"0": run(100), "1": run(200), "2": run(None, cap=9550)})
+    assert not s["median_is_lower_bound"]        # a capped run above the median cannot
+
+
+def test_ratios_per_seed_with_their_lower_bounds():
+    r = report.ratios({"few_shot": {"0": run(100), "1": run(0), "2": run(None)},
+                       "maac": {"0": run(700), "1": run(300), "2": run(400)}},
+                      "few_shot", eval_every=50)["maac/few_shot"]
+    assert r["per_seed"]["0"] == {"ratio": 7.0, "lower_bound": False}
+    # at the target from the start: the evaluation interval stands in, a lower bound
+    assert r["per_seed"]["1"] == {"ratio": 6.0, "lower_bound": True}
+    # the base never reached its target: no ratio at all
+    assert r["per_seed"]["2"]["ratio"] is None
+    assert r["median"] == 6.5 and r["any_lower_bound"]
+
+
+@pytest.mark.parametrize("baseline_episodes,verdict", [
+    ((70_000, 80_000, 90_000), "reproduced"),
+    ((5_000, 6_000, 7_000), "partially"),
+    ((900, 800, 1_400), "not_reproduced"),
+])
+def test_fig4a_verdict_follows_the_measured_ratio(baseline_episodes, verdict):
+    fs = {str(s): run(1000) for s in range(3)}
+    base = {str(s): run(e, cap=100_000) for s, e in enumerate(baseline_episodes)}
+    t = join_table("3g3r", {"few_shot": fs, "matd3_attention": base, "maac": base})
+    assert report.verdict_fig4a(t, "3g3r")[0] == verdict
+
+
+def test_fig4a_is_not_reproduced_when_few_shot_misses_its_target():
+    fs = {"0": run(None), "1": run(None), "2": run(300)}
+    base = {str(s): run(None, cap=30_000) for s in range(3)}
+    t = join_table("3g3r", {"few_shot": fs, "matd3_attention": base, "maac": base})
+    assert report.verdict_fig4a(t, "3g3r")[0] == "not_reproduced"
+
+
+def test_a_capped_baseline_cannot_make_fig4a_reproduced():
+    fs = {str(s): run(100) for s in range(3)}
+    capped = {str(s): run(None, cap=10_000) for s in range(3)}      # ≥ 100x, but capped
+    t = join_table("3g3r", {"few_shot": fs, "matd3_attention": capped, "maac": capped})
+    assert report.verdict_fig4a(t, "3g3r")[0] == "partially"
+
+
+@pytest.mark.parametrize("no_embedding,no_heads,verdict", [
+    ((None, None, None), (3000, 4000, 5000), "reproduced"),
+    ((None, None, None), (300, 400, 500), "partially"),
+    ((200, None, None), (3000, 4000, 5000), "partially"),
+    ((200, 300, 400), (300, 400, 500), "not_reproduced"),
+])
+def test_fig6_verdict(no_embedding, no_heads, verdict):
+    t = join_table("3g3r", {
+        "few_shot": {str(s): run(e) for s, e in enumerate((900, 350, 950))},
+        "no_embedding": {str(s): run(e, cap=9550) for s, e in enumerate(no_embedding)},
+        "no_ensemble_heads": {str(s): run(e, cap=9550) for s, e in enumerate(no_heads)}})
+    assert report.verdict_fig6(t)[0] == verdict
+
+
+def test_few_shot_fine_tune_reuses_few_shot_only_before_fine_tuning_starts():
+    e = entry("fig4a_3g3r", "3g3r", {"few_shot": {"0": run(952), "1": run(1200),
+                                                  "2": run(None)}})
+    assert reproduce.same_as_few_shot(e, "3g3r", 0)["same_as"] == "few_shot"
+    assert reproduce.same_as_few_shot(e, "3g3r", 1) is None      # fine-tuning began at 1000
+    assert reproduce.same_as_few_shot(e, "3g3r", 2) is None      # never reached it
