@@ -9,8 +9,8 @@ Why: a training benchmark reports a normalized score (R - R_random) / (R_scripte
   {scripted, random}^2; predator return, prey return and touches per episode.
 
 Episode i uses seed i (i = 0..N-1) for the env and the action spaces, so every run with the
-same versions gives the same numbers. Writes benchmarks/results/anchors.json and
-anchors.png. Run from the repository root:
+same versions gives the same numbers. Writes rllib_roma/anchors.json (package data) and
+benchmarks/results/anchors.png. Run from the repository root:
 
     python benchmarks/anchors.py                 # 200 episodes per configuration
     python benchmarks/anchors.py --episodes 500
@@ -129,8 +129,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=200,
                         help="episodes per configuration, seeds 0..N-1 (default 200)")
-    parser.add_argument("--out", type=Path, default=RESULTS / "anchors.json",
-                        help="JSON output (the PNG goes beside it)")
+    parser.add_argument("--out", type=Path, default=REPO / "rllib_roma" / "anchors.json",
+                        help="JSON output (package data; the PNG goes to benchmarks/results)")
     args = parser.parse_args(argv)
     if args.episodes < 2:
         parser.error(f"--episodes is {args.episodes}; it must be >= 2 (100+ recommended)")
@@ -182,7 +182,7 @@ def main(argv=None) -> dict:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
-    png = args.out.with_suffix(".png")
+    png = RESULTS / "anchors.png"
     plot(results, png)
 
     print(f"\nMean ± 95% CI over {len(seeds)} episodes (seeds 0..{seeds[-1]})")

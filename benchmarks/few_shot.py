@@ -141,13 +141,13 @@ def few_shot_run(variant, size, seed, args):
 
 
 def worker(args):
-    import ray
     import torch
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
     if args.worker == "old_level":
         out = old_agent_level(args.worker_seed, args.final_eval_episodes)
     else:

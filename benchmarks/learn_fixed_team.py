@@ -167,13 +167,13 @@ def plot(out, path):
 
 def worker(args):
     """One training process: Finding Home seed ``--worker-seed`` or the Predator-Prey run."""
-    import ray
     import torch
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1 + int(args.sample_while_learning), include_dashboard=False,
+    init_ray(num_cpus=1 + int(args.sample_while_learning),
              logging_level="ERROR", log_to_driver=False)
     deadline = time.perf_counter() + 60 * args.time_budget_min
     part = {}

@@ -133,9 +133,10 @@ def main(argv=None):
     import torch
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
     name = "" if args.algo == "RoMA" else f"_{args.algo}"
     setting = SETTINGS[args.env][0]
     path = RESULTS / f"pretrain_{setting}{name}{args.tag}.json"

@@ -112,14 +112,14 @@ def same_as_few_shot(entry, size, seed) -> dict | None:
 
 # ---------------------------------------------------------------------------- worker
 def worker(args):
-    import ray
     import torch
     from reproduce_runs import join_run, leave_run, old_agent_level, pp_cross, pp_run
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
     kind, method = args.worker.split(":")
     if kind == "pp":
         out = pp_run(method, args.worker_size, args.worker_seed, args.pp_stages, args)

@@ -294,10 +294,11 @@ def main(argv=None):
     import torch
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(args.torch_threads)
     # 2 CPUs: the remote env runner of the overlapped run takes the second one.
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=2, logging_level="ERROR", log_to_driver=False)
     path = Path(args.out)
     out = {**base_metadata(), "settings": vars(args), "sizes": {}}
     for n in args.sizes:

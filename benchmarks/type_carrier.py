@@ -105,9 +105,10 @@ def main(argv=None):
     import torch
 
     import rllib_roma  # noqa: F401
+    from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
     out = {**base_metadata(), "settings": {"episodes": args.episodes, "swaps": SWAPS},
            "seeds": {str(s): measure(s, args.episodes) for s in args.seeds}}
     out["median"] = {swap: float(np.median([out["seeds"][s][a][swap]

@@ -1,7 +1,8 @@
 """Reference returns (anchors) and the normalized score built on them.
 
 ``benchmarks/anchors.py`` measures the mean returns of the scripted and random reference
-policies (`rllib_roma.envs.policies`) and writes them to ``benchmarks/results/anchors.json``;
+policies (`rllib_roma.envs.policies`) and writes them to ``rllib_roma/anchors.json`` (package
+data, so an installed package has them);
 this module reads that file and computes
 
     normalized score = (R - R_random) / (R_scripted - R_random)
@@ -23,7 +24,7 @@ import math
 import numbers
 from pathlib import Path
 
-DEFAULT_PATH = Path(__file__).resolve().parents[1] / "benchmarks/results/anchors.json"
+DEFAULT_PATH = Path(__file__).resolve().parent / "anchors.json"
 
 ENV_NAMES = ("finding_home", "predator_prey")
 _FH_TEAMS = (None, "green", "red")
@@ -40,7 +41,7 @@ _PP_ANCHORS = {
 def load_anchors(path: str | Path | None = None) -> dict:
     """The whole anchors document (``anchors["results"]`` holds the numbers).
 
-    ``path`` defaults to the repository's ``benchmarks/results/anchors.json``.
+    ``path`` defaults to the package's ``anchors.json``.
     """
     p = Path(path) if path is not None else DEFAULT_PATH
     if not p.is_file():
@@ -100,3 +101,26 @@ def normalized_score(env_name: str, setting: str, value: float, team: str | None
         raise ValueError(f"anchors for {env_name!r} {setting!r} team {team!r} are equal "
                          f"({r_random}); the normalized score is undefined")
     return (float(value) - r_random) / (r_scripted - r_random)
+
+
+def anchors_on_seeds(env_name: str, env_config: dict, episodes: int, seed: int) -> dict:
+    """{team: (R_random, R_scripted)} measured now on ``episodes`` fixed seeds (``seed``,
+    ``seed + 1``, ...) with the definitions above, for a roster that the anchors file does
+    not cover (e.g. 2g1r after a leave)."""
+    import numpy as np
+
+    from rllib_roma.evaluation import play_episodes
+
+    def team_returns(kind_of_team) -> dict:
+        out = play_episodes(None, env_name, env_config, episodes, seed,
+                            lambda env, a: kind_of_team(env.team_of(a)))
+        return {t: float(np.mean(v)) for t, v in out["team_return"].items()}
+
+    if env_name == "finding_home":
+        rnd, scr = team_returns(lambda t: "random"), team_returns(lambda t: "scripted")
+        return {t: (rnd[t], scr[t]) for t in rnd}
+    if env_name == "predator_prey":
+        scr = team_returns(lambda t: "scripted")
+        return {t: (team_returns(lambda u, _t=t: "random" if u == _t else "scripted")[t], scr[t])
+                for t in _PP_TEAMS}
+    raise ValueError(f"env_name {env_name!r} is not allowed; allowed: {list(ENV_NAMES)}")

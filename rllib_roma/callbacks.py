@@ -8,8 +8,9 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 
 
-def progress_line(result: dict) -> str:
-    """One line per iteration: phase, roster, return, env steps/s, critic and actor loss."""
+def progress_line(result: dict, members=None) -> str:
+    """One line per iteration: phase, roster, return, env steps/s, critic and actor loss;
+    ``members`` (the roster's agent ids) at the end."""
     er = result.get("env_runners", {})
     per_agent = er.get("agent_episode_returns_mean") or {}
     # Agents that left have no recent episodes (NaN): average over those that have.
@@ -27,20 +28,22 @@ def progress_line(result: dict) -> str:
     dyn = result.get("dynamic_agents") or {}
     phase = {"train": "train", "few_shot": "few-shot", "fine_tune": "fine-tune"}.get(
         dyn.get("phase"), "?")
-    if dyn.get("few_shot_episodes_left") is not None:
+    if dyn.get("phase") == "few_shot" and dyn.get("few_shot_episodes_left"):
         phase += f" ({dyn['few_shot_episodes_left']} ep left)"
     return (f"iter {result.get('training_iteration', 0):5d} | {phase:<22} | "
             f"{dyn.get('roster', '?'):<16} | "
             f"env steps {int(er.get('num_env_steps_sampled_lifetime', 0) or 0):8d} | "
             f"return/agent {ret} | env steps/s {steps / dt:7.1f} | "
-            f"critic loss {num('critic_loss')} | actor loss {num('actor_loss')}")
+            f"critic loss {num('critic_loss')} | actor loss {num('actor_loss')}"
+            + (f" | {' '.join(members)}" if members else ""))
 
 
 class ProgressLine(RLlibCallback):
     """Prints `progress_line` after every training iteration (also inside Tune trials)."""
 
     def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
-        print(progress_line(result), flush=True)
+        dyn = getattr(algorithm, "dynamic_agents", None)
+        print(progress_line(result, dyn.members if dyn is not None else None), flush=True)
 
 
 class DynamicAgentsCallback(RLlibCallback):

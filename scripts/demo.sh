@@ -5,4 +5,4 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q -e . 2>&1 | grep -v "^WARNING: Location" || true
-exec .venv/bin/python -m rllib_roma.demo "$@"
+exec .venv/bin/python examples/demo.py "$@"

@@ -3,6 +3,9 @@ leaves, dropout, checkpoints, bad input, remote env runners and a remote learner
 parametrized with ``algo`` run for RoMA and both baselines (their transfer on a join:
 tests/test_baselines.py)."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -395,7 +398,7 @@ def test_tune_trial_applies_the_schedule(ray_session, tmp_path):
     results = tune_two_iterations(RoMA, cfg, tmp_path)
     assert not results.errors
     dyn = results[0].metrics["dynamic_agents"]
-    assert dyn["members"] == ["green_0", "red_0", "red_1"] and dyn["phase"] == "few_shot"
+    assert dyn["team_size"] == {"green": 1, "red": 2} and dyn["phase"] == "few_shot"
 
 
 @pytest.mark.parametrize("ablation", [{"use_id_embedding": False}, {"ensemble_heads": False}])
@@ -468,7 +471,8 @@ def test_an_agent_added_behind_the_algorithms_back_gets_a_clear_error(ray_sessio
 
 
 def test_join_example_runs_every_stage_and_prints_phase_and_roster(ray_session, capsys):
-    from rllib_roma.join_example import JoinStages, run_join
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+    from join_stages import JoinStages, run_join
 
     algo = run_join(JoinStages(initial_episodes=8, stage_episodes=8, few_shot_episodes=4),
                     num_envs=2)

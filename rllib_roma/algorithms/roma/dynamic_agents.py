@@ -61,6 +61,8 @@ FEW_SHOT_ACTOR_LOSSES = ("own", "all")
 #: Replay rows with a joining agent needed before its few-shot updates use them: ten
 #: 25-step episodes, or fewer if learning starts earlier (`DynamicAgents.min_newcomer_rows`).
 MIN_NEWCOMER_ROWS = 250
+#: ``dynamic_agents/phase_id`` in results (TensorBoard plots numbers, not the phase name).
+PHASE_IDS = {"train": 0, "few_shot": 1, "fine_tune": 2}
 
 
 class DynamicAgents:
@@ -302,9 +304,15 @@ class DynamicAgents:
         self._remove_long_absent()
 
     def metrics(self) -> dict[str, Any]:
-        return {"phase": self.phase, "roster": self.roster_label(), "members": self.members,
-                "episodes": self.episodes, "learning": list(self.learning),
-                "few_shot_episodes_left": self.remaining_few_shot_episodes()}
+        """The ``dynamic_agents`` entry of each result: scalars only, the same keys every
+        iteration (Tune's TBX logger warns on lists, its CSV logger keeps the first
+        iteration's columns). The member list is in the progress line and `members`."""
+        left = self.remaining_few_shot_episodes()
+        return {"phase": self.phase, "phase_id": PHASE_IDS[self.phase],
+                "roster": self.roster_label(), "num_agents": len(self.members),
+                "team_size": self.team_counts(), "episodes": self.episodes,
+                "num_learning": len(self.learning),
+                "few_shot_episodes_left": 0 if left is None else left}
 
     # ------------------------------------------------------------------ plumbing
     def _apply_freeze(self) -> None:

@@ -376,8 +376,16 @@ class RoMA(Algorithm):
     def get_default_config(cls) -> RoMAConfig:
         return RoMAConfig()
 
-    def setup(self, config):
-        super().setup(config)
+    def _set_up_metrics(self) -> None:
+        """RoMA's own parts (replay, sampler, roster), built inside `Algorithm.setup`.
+
+        Why here: RLlib 2.60 calls the ``on_algorithm_init`` callbacks as the last step of
+        `Algorithm.setup` (`algorithm.py:1151`), right after ``_set_up_metrics()``
+        (`algorithm.py:1149`). Built in an overridden ``setup()`` after ``super().setup()``
+        they would not exist yet when such a callback runs (e.g. one that restores a
+        checkpoint: `rllib train --restore`), and would overwrite what it restored.
+        """
+        super()._set_up_metrics()
         probe = self.config.make_probe_env()
         mc = self.config.roma_model_config(probe)
         self.roma_model_config = mc

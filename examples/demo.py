@@ -7,13 +7,15 @@
    changes: 2g2r for ``--initial-episodes``, then a green and a red agent join (3g3r),
    then two more (4g4r), then red_1 leaves, ``--stage-episodes`` apart; each join runs a
    few-shot phase of ``--few-shot-episodes`` (only the new agents' embeddings and
-   selectors train), then fine-tunes everything (`rllib_roma.join_example`). A progress
+   selectors train), then fine-tunes everything (`join_stages.py` beside this file). A progress
    line per iteration shows phase, roster and return; the greedy policy's score is printed
    at every roster change. Then a checkpoint round trip (same roster, same actions).
    About 5 minutes on 2 cores (measured: 4 min 38 s in v0.5, which samples on a remote env
    runner while learning; 6 min 41 s in v0.3).
 
-    python -m rllib_roma.demo [--episodes 20] [--initial-episodes 1400] [--out demo_output]
+    python examples/demo.py [--episodes 20] [--initial-episodes 1400] [--out demo_output]
+
+With ``RAY_ADDRESS`` set it trains on that cluster instead of a local Ray.
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ import os
 from pathlib import Path
 
 import numpy as np
-
 from rllib_roma.envs import make_env
 from rllib_roma.envs.policies import random_actions, run_episode, scripted_actions
 
@@ -96,12 +97,13 @@ def main(argv=None):
 
 def train_demo(args, out: Path):
     import ray
+    from join_stages import JoinStages, run_join
 
     from rllib_roma import RoMA
     from rllib_roma.evaluation import greedy_actions
-    from rllib_roma.join_example import JoinStages, run_join
+    from rllib_roma.ray_setup import init_ray
 
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    init_ray(num_cpus=2, logging_level="ERROR", log_to_driver=False)
     stages = JoinStages(args.initial_episodes, args.stage_episodes, args.few_shot_episodes,
                         args.init_search_episodes)
     print(f"== RoMA on finding_home, team changes at episodes {stages.boundaries()[:3]}")

@@ -1,8 +1,9 @@
 """Finding Home with a growing team: 2g2r → 3g3r → 4g4r, then one red agent leaves.
 
-Used by `tuned_examples/finding_home_join.py` (full length) and by the README's main job
-(`rllib_roma.demo`, short). The roster changes are a schedule in ``env_config`` — RoMA
-applies it from the driver (`rllib_roma/algorithms/roma/dynamic_agents.py`): each join
+The README's main job (`examples/demo.py`) runs it short;
+`tuned_examples/finding_home_join.py` and `.yaml` hold the same schedule at full length for
+`rllib train`. The roster changes are a schedule in ``env_config`` — RoMA applies it from
+the driver (`rllib_roma/algorithms/roma/dynamic_agents.py`): each join
 creates the new agents' modules, runs a few-shot phase, then fine-tunes everything.
 
 After each stage the greedy policy plays fixed-seed episodes at the current roster; the
