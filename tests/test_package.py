@@ -1,8 +1,13 @@
 """The package's public entry points."""
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pettingzoo import ParallelEnv
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def test_import_registers_envs_with_tune():
@@ -74,3 +79,51 @@ def test_progress_line_shows_a_dash_before_the_first_update_and_the_loss_after()
                                                                 "actor_loss": -1.25}}})
     assert "critic loss   0.5000 | actor loss  -1.2500" in after
     assert "env steps      300" in after and "env steps/s   200.0" in after
+
+
+def test_a_non_editable_install_ships_its_data_and_the_rllib_command(ray_session, tmp_path):
+    """`pip install --no-deps .` into a fresh venv (the dependencies come from this
+    interpreter's site-packages through a .pth line, which loads no editable finder), then
+    `rllib evaluate` on a tiny checkpoint from outside the source tree: anchors.json must
+    come with the package, and the command must be installed."""
+    import shutil
+    import subprocess
+    import sys
+    import sysconfig
+
+    from roma_helpers import TINY
+
+    from rllib_roma import RoMAConfig
+
+    algo = (RoMAConfig().environment("finding_home", env_config={"num_green": 2, "num_red": 2,
+                                                                "capacity": 4})
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=1)
+            .training(**TINY).build_algo())
+    try:
+        ckpt = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+
+    src = tmp_path / "src"                       # a copy: the build writes into its tree
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    for pkg in ("rllib_roma", "envs"):
+        shutil.copytree(REPO / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    site = next((venv / "lib").glob("python3*/site-packages"))
+    (site / "deps_from_outer_venv.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    py = venv / "bin" / "python"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "RAY_ADDRESS")}
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
+                    "--no-deps", "--no-build-isolation", str(src)], check=True, env=env,
+                   cwd=tmp_path, capture_output=True)
+    where = subprocess.run([str(py), "-c", "import rllib_roma; print(rllib_roma.__file__)"],
+                           env=env, cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert where.stdout.strip().startswith(str(site))            # not the source tree
+    out = subprocess.run([str(venv / "bin" / "rllib"), "evaluate", ckpt, "--episodes", "2"],
+                         env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.count("normalized score") == 2, out.stdout      # green and red
+    assert "(normalized: 0 = random, 1 = scripted; anchors file, 2g2r)" in out.stdout
