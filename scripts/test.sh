@@ -7,6 +7,8 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then "$PY" -m venv .venv || exit 1; fi
 .venv/bin/python -m pip install -q -e ".[dev]" 2>&1 | grep -v "^WARNING: Location"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "install failed"; exit 1; }
+# Every Ray node and driver on 127.0.0.1 (tests/conftest.py sets it too, for plain pytest).
+export RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0
 .venv/bin/python -m pytest "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then

@@ -210,11 +210,12 @@ def test_any_rllib_algorithm_trains_and_evaluates_from_flags(ray_session, capsys
     rc, out, err = run_cli(
         capsys, "train", "--algo", "PPO", "--env", "CartPole-v1", "--config",
         '{"num_env_runners": 0, "train_batch_size_per_learner": 256, "minibatch_size": 128,'
-        ' "num_epochs": 1}', "--stop", '{"training_iteration": 1}',
+        ' "num_epochs": 1}', "--stop", '{"training_iteration": 1}', "--num-samples", 2,
         "--storage-path", tmp_path / "res")
     assert rc == 0, err
-    (ckpt,) = [ln.split("checkpoint: ", 1)[1] for ln in out.splitlines()
-               if ln.startswith("checkpoint: ")]
+    ckpt, other = [ln.split("checkpoint: ", 1)[1] for ln in out.splitlines()
+                   if ln.startswith("checkpoint: ")]          # two samples, two trials
+    assert Path(ckpt).parent != Path(other).parent
     rc, out, err = run_cli(capsys, "evaluate", ckpt, "--episodes", 2)
     assert rc == 0, err
     assert "PPO on CartPole-v1; 2 greedy episodes" in out and "episode return mean" in out
