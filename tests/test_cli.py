@@ -68,6 +68,8 @@ BAD = [
     (["train", "file"], "unexpected argument"),
     (["train", "--algo", "PPO", "--env", "CartPole-v1", "--num-cpus", "1", "--ray-address",
       "127.0.0.1:1"], "--num-cpus 1"),
+    (["train", "--algo", "PPO", "--env", "CartPole-v1", "--config",
+      '{"enable_rl_module_and_learner": false}'], "new API stack only"),
     (["evaluate", "/no/such/checkpoint"], "not an algorithm checkpoint"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
 ]

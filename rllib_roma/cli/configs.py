@@ -195,6 +195,10 @@ def build_config(algo_cls: type, env, values: dict, base: AlgorithmConfig | None
 
 def validate(config: AlgorithmConfig) -> None:
     """RLlib's and our own checks (`AlgorithmConfig.validate`), as one `CLIError`."""
+    if not (config.enable_rl_module_and_learner and config.enable_env_runner_and_connector_v2):
+        raise CLIError("this rllib runs on RLlib's new API stack only; remove "
+                       "enable_rl_module_and_learner / enable_env_runner_and_connector_v2 = "
+                       "false from the config")
     try:
         config.validate()
     except (ValueError, TypeError, KeyError) as e:

@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
                                         "checkpoint on fixed seeds",
                        description="rllib evaluate CHECKPOINT --episodes N [--render DIR]")
     p.add_argument("checkpoint", help="an algorithm checkpoint folder")
-    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=20, metavar="N",
+                   help="greedy episodes on fixed seeds (default 20)")
     p.add_argument("--seed", type=int, default=10_000, help="first episode seed")
     p.add_argument("--render", metavar="DIR", default=None,
                    help="write the first episode's frames (PNG) and a GIF here")
