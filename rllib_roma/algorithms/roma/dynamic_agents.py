@@ -346,11 +346,36 @@ class DynamicAgents:
         for group in self._runner_groups():
             group.foreach_env_runner(apply)
 
+    def sync_restarted_runners(self, group, runner_ids) -> None:
+        """A restarted env runner: the current ``env_config`` (roster) into its config, and
+        its envs rebuilt from it (they were built with the roster of its first start)."""
+        env_config = dict(self.algo.config.env_config)
+
+        def rebuild(runner, _cfg=env_config):
+            runner.config._is_frozen = False
+            runner.config.env_config = _cfg
+            runner.config.freeze()
+            runner.make_env()
+
+        group.foreach_env_runner(rebuild, remote_worker_ids=list(runner_ids),
+                                 local_env_runner=False)
+        self._log("env_runners_restored", [], "fault_tolerance", runners=list(runner_ids))
+
     def _write_env_config(self) -> None:
+        """The roster into ``env_config`` on the driver and on every env runner: an env
+        that RLlib rebuilds inside a runner (its step raised) starts with today's roster."""
         cfg = self.algo.config
         cfg._is_frozen = False            # as `Algorithm.add_module` does (algorithm.py:2605)
         cfg.env_config = {**cfg.env_config, "members": self.members}
         cfg.freeze()
+
+        def write(runner, _members=self.members):
+            runner.config._is_frozen = False
+            runner.config.env_config = {**runner.config.env_config, "members": _members}
+            runner.config.freeze()
+
+        for group in self._runner_groups():
+            group.foreach_env_runner(write)
 
     def _log(self, kind: str, ids, source: str, **extra) -> None:
         event = {"event": kind, "agents": list(ids), "source": source,

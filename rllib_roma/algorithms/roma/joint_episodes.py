@@ -26,15 +26,28 @@ DEPARTURE_INFO_KEY = "left"
 
 
 class EpisodeAssembler:
-    """Holds unfinished episode chunks; hands out finished episodes."""
+    """Holds unfinished episode chunks; hands out finished episodes.
 
-    def __init__(self):
+    Every running episode of a healthy env runner gets a chunk in every sampling cycle. One
+    that got none for ``max_idle_cycles`` cycles belonged to a runner that crashed or to a
+    sub-env that RLlib rebuilt after its step raised: it will never finish, so it is
+    dropped and counted (``dropped_episodes`` / ``dropped_steps``), never turned into
+    replay rows from a half episode.
+    """
+
+    def __init__(self, max_idle_cycles: int = 10):
         self._open: dict[str, MultiAgentEpisode] = {}
+        self._last_cycle: dict[str, int] = {}
+        self._cycle = 0
+        self.max_idle_cycles = max_idle_cycles
+        self.dropped_episodes = 0
+        self.dropped_steps = 0
 
     def __len__(self):
         return len(self._open)
 
     def add(self, chunks: list[MultiAgentEpisode]) -> list[MultiAgentEpisode]:
+        self._cycle += 1
         done = []
         for chunk in chunks:
             ep = self._open.get(chunk.id_)
@@ -44,10 +57,27 @@ class EpisodeAssembler:
                 ep.concat_episode(chunk)
             if ep.is_done:
                 self._open.pop(chunk.id_, None)
+                self._last_cycle.pop(chunk.id_, None)
                 done.append(ep)
             else:
                 self._open[chunk.id_] = ep
+                self._last_cycle[chunk.id_] = self._cycle
+        self._drop_idle()
         return done
+
+    def drop_all(self) -> None:
+        """Every open episode (after RLlib reset the runners' episodes), counted."""
+        self.dropped_episodes += len(self._open)
+        self.dropped_steps += sum(len(ep) for ep in self._open.values())
+        self._open.clear()
+        self._last_cycle.clear()
+
+    def _drop_idle(self) -> None:
+        for eid in [e for e, c in self._last_cycle.items()
+                    if self._cycle - c >= self.max_idle_cycles]:
+            self.dropped_episodes += 1
+            self.dropped_steps += len(self._open.pop(eid))
+            del self._last_cycle[eid]
 
 
 def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> list[dict]:

@@ -138,6 +138,15 @@ class RoMAConfig(AlgorithmConfig):
         self.min_sample_timesteps_per_iteration = 0
         self.min_time_s_per_iteration = None
         self.lr = None
+        # Fault tolerance (`.fault_tolerance()`), on by default: a crashed env runner is
+        # restarted and gets every module, the learner's weights and the current roster
+        # before it samples again (`RoMA.restore_env_runners`); an env whose step raises is
+        # rebuilt inside its runner (its unfinished episode is dropped, not replayed). RLlib
+        # waits 60 s before a restart; 5 s keeps a short run going.
+        self.restart_failed_env_runners = True
+        self.restart_failed_sub_environments = True
+        self.max_num_env_runner_restarts = 1000
+        self.delay_between_env_runner_restarts_s = 5.0
 
     def training(self, **kwargs) -> RoMAConfig:
         """Accepts every key of `TRAINING_DEFAULTS` plus `AlgorithmConfig.training`'s own."""
@@ -396,6 +405,20 @@ class RoMA(Algorithm):
         self._sampler = CycleSampler(self)
         self.dynamic_agents = DynamicAgents(self)
 
+    def restore_env_runners(self, env_runner_group) -> list[int]:
+        """RLlib's restore, then the current roster on the restarted runners.
+
+        Ray restarts a crashed runner actor with the arguments it was *first* built with
+        (the roster of that time); RLlib's restore (`algorithm.py:2279`) then adds the
+        missing modules and sets the learner's weights. Here each restarted runner also
+        gets today's ``env_config`` (members) and rebuilds its envs from it — all before
+        ``on_env_runners_recreated`` runs and before the runner samples again.
+        """
+        restored = super().restore_env_runners(env_runner_group)
+        if restored:             # (the crashed runner's open chunks: `EpisodeAssembler`)
+            self.dynamic_agents.sync_restarted_runners(env_runner_group, restored)
+        return restored
+
     # ------------------------------------------------------------------ agents join / leave
     def add_agents(self, team: str, count: int = 1, *, mid_episode: bool = False) -> list[str]:
         """Adds ``count`` agents of ``team`` (lowest free slots) and returns their ids.
@@ -432,6 +455,9 @@ class RoMA(Algorithm):
             self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
         self.dynamic_agents.observe_episodes(finished)
         self.metrics.log_value("replay_rows", len(self.replay), window=1)
+        # Unfinished episodes of a crashed runner or rebuilt env: dropped, and counted here.
+        self.metrics.log_value("dropped_incomplete_episodes",
+                               self._assembler.dropped_episodes, window=1)
 
     def finish_in_flight_sampling(self) -> None:
         """Collects a request sent during the last cycle (``sample_while_learning``) into
@@ -441,7 +467,7 @@ class RoMA(Algorithm):
 
     def drop_open_episodes(self) -> None:
         """Forgets unfinished episode chunks (after RLlib reset the runners' episodes)."""
-        self._assembler = EpisodeAssembler()
+        self._assembler.drop_all()
 
     def get_state(self, components=None, *, not_components=None, **kwargs):
         state = super().get_state(components, not_components=not_components, **kwargs)
