@@ -14,11 +14,14 @@ def module_of(algo):
     return algo.learner_group._learner.module
 
 
-def selectors(algo) -> dict:
-    """{agent: {"policy": softmax(ζ), "value": softmax(ψ)}} for every agent module."""
+def selectors(algo) -> dict | None:
+    """{agent: {"policy": softmax(ζ), "value": softmax(ψ)}} for every agent module; None
+    for a model without ensemble heads (Fig. 6's No Ensemble Heads has no selectors)."""
     import torch
 
     m = module_of(algo)
+    if not all(hasattr(m[a], "policy_selector") for a in m.agent_module_ids()):
+        return None
     with torch.no_grad():
         return {a: {"policy": torch.softmax(m[a].policy_selector, -1).tolist(),
                     "value": torch.softmax(m[a].critic_selector, -1).tolist()}
