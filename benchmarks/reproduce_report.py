@@ -466,6 +466,14 @@ def finish(doc: dict, experiments: dict, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- markdown
+def _same_as_label(same_as: list[str]) -> str:
+    """" (= Few-Shot)" for Few-Shot + Fine-Tune, " (= fig4a_3g3r's run)" for a reused run."""
+    if not same_as:
+        return ""
+    return " (" + ", ".join("= Few-Shot" if s == "few_shot" else f"= {s.split('/')[0]}'s run"
+                            for s in same_as) + ")"
+
+
 def _eps(row, s) -> str:
     e = row["episodes_to_target"][s]
     return ("≥ " if row["capped"][s] else "") + f"{e:.0f}"
@@ -496,7 +504,7 @@ def markdown(doc: dict) -> str:
                 for m, row in t["methods"].items():
                     r = t["ratios"].get(f"{m}/{entry['spec']['roma'][0]}")
                     lines.append(
-                        f"| {LABELS.get(m, m)}{' (= Few-Shot)' if row['same_as'] else ''} | "
+                        f"| {LABELS.get(m, m)}{_same_as_label(row['same_as'])} | "
                         + " / ".join(_eps(row, s) for s in seeds if s in row["capped"])
                         + f" | {'≥ ' if row['median_is_lower_bound'] else ''}"
                         f"{row['episodes_to_target_median']['median']:.0f} | "
