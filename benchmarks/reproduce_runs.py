@@ -105,14 +105,9 @@ def team_anchors(size: str, episodes: int, seed: int) -> tuple[float, float]:
     """(R_random, R_scripted): the team return at ``size`` with every agent random /
     scripted, on the same fixed seeds as the measure (so the team score of a size that
     `benchmarks/anchors.py` does not cover is defined the same way)."""
-    from rllib_roma.evaluation import play_episodes
+    from rllib_roma.anchors import anchors_on_seeds
 
-    out = {}
-    for kind in ("random", "scripted"):
-        r = play_episodes(None, "finding_home", fh_config(size), episodes, seed,
-                          lambda env, a, _k=kind: _k)
-        out[kind] = float(np.mean(r["team_return"]["green"]))
-    return out["random"], out["scripted"]
+    return anchors_on_seeds("finding_home", fh_config(size), episodes, seed)["green"]
 
 
 class Measure:
