@@ -172,6 +172,7 @@ def test_yaml_with_a_join_and_a_sweep_trains_checkpoints_and_evaluates(
     import json
 
     last = [json.loads(ln) for ln in open(trial_dirs[0] / "result.json")][-1]
+    assert "ProgressLine" in str(last["config"]["callbacks"])   # sweeps print it too
     last.pop("config")                                 # the trial's config, not a metric
     assert _scalars_only(last) == []
 

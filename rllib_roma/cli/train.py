@@ -26,7 +26,7 @@ from rllib_roma.cli.configs import (
     validate,
 )
 from rllib_roma.cli.errors import CLIError
-from rllib_roma.cli.experiments import Experiment, from_file, from_flags
+from rllib_roma.cli.experiments import Experiment, from_file, from_flags, parse_json
 
 #: One line per stop key that no result carries (set by `StopWhen` in the driver).
 STOP_KEY_ERRORS: list[str] = []
@@ -97,8 +97,8 @@ def experiments_of(args) -> list[Experiment]:
             raise CLIError("--algo/--env come from the experiment file; give either a file "
                            "or --algo/--env")
         exps = from_file(path)
-        extra_config = from_flags("x", None, args.config, "{}").config
-        extra_stop = from_flags("x", None, "{}", args.stop).stop
+        extra_config = parse_json(args.config, "--config")
+        extra_stop = parse_json(args.stop, "--stop")
         for e in exps:                       # flags refine what the file says
             if isinstance(e.config, dict):
                 e.config = {**e.config, **extra_config}
@@ -110,8 +110,8 @@ def experiments_of(args) -> list[Experiment]:
     if not args.algo and not args.restore:
         raise CLIError("nothing to train: give -f FILE, 'file FILE', or --algo ALGO --env ENV")
     return [from_flags(args.algo, args.env, args.config, args.stop)] if args.algo else \
-        [Experiment(name="restored", run=None, stop=from_flags("x", None, "{}", args.stop).stop,
-                    config=from_flags("x", None, args.config, "{}").config)]
+        [Experiment(name="restored", run=None, stop=parse_json(args.stop, "--stop"),
+                    config=parse_json(args.config, "--config"))]
 
 
 def restore_weights(algorithm, *, path: str, **kwargs) -> None:
@@ -208,7 +208,10 @@ def train(args) -> int:
     plans = []
     for exp in exps:                         # every experiment checked before any runs
         cls, config, space = make_config(exp, args.restore)
-        plans.append((exp, cls, with_progress_line(config), space, stop_criteria(exp.stop)))
+        config = with_progress_line(config)
+        if space is not None:                # the sweep's space was made before the callback
+            space["callbacks"] = config.callbacks_class
+        plans.append((exp, cls, config, space, stop_criteria(exp.stop)))
     start_ray(args)
     failed = 0
     for exp, cls, config, space, stop in plans:

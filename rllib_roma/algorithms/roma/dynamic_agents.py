@@ -65,6 +65,14 @@ MIN_NEWCOMER_ROWS = 250
 PHASE_IDS = {"train": 0, "few_shot": 1, "fine_tune": 2}
 
 
+def set_env_config(config, env_config: dict) -> None:
+    """Replaces a frozen config's ``env_config``, as `Algorithm.add_module` changes a
+    frozen config (`algorithm.py:2605`)."""
+    config._is_frozen = False
+    config.env_config = env_config
+    config.freeze()
+
+
 class DynamicAgents:
     """The roster, the few-shot phase and their bookkeeping for one `RoMA` algorithm."""
 
@@ -352,9 +360,7 @@ class DynamicAgents:
         env_config = dict(self.algo.config.env_config)
 
         def rebuild(runner, _cfg=env_config):
-            runner.config._is_frozen = False
-            runner.config.env_config = _cfg
-            runner.config.freeze()
+            set_env_config(runner.config, _cfg)
             runner.make_env()
 
         group.foreach_env_runner(rebuild, remote_worker_ids=list(runner_ids),
@@ -365,14 +371,10 @@ class DynamicAgents:
         """The roster into ``env_config`` on the driver and on every env runner: an env
         that RLlib rebuilds inside a runner (its step raised) starts with today's roster."""
         cfg = self.algo.config
-        cfg._is_frozen = False            # as `Algorithm.add_module` does (algorithm.py:2605)
-        cfg.env_config = {**cfg.env_config, "members": self.members}
-        cfg.freeze()
+        set_env_config(cfg, {**cfg.env_config, "members": self.members})
 
         def write(runner, _members=self.members):
-            runner.config._is_frozen = False
-            runner.config.env_config = {**runner.config.env_config, "members": _members}
-            runner.config.freeze()
+            set_env_config(runner.config, {**runner.config.env_config, "members": _members})
 
         for group in self._runner_groups():
             group.foreach_env_runner(write)
