@@ -110,6 +110,8 @@ class TeamParticleEnv(ParallelEnv):
         self._used_this_episode: set[str] = set()
         self._dropout_at: dict[str, int] = {}
         self._canvas = None
+        self._rng_at_reset: dict | None = None       # see `resume_state`
+        self._resume: dict | None = None
 
     # ================================================================ subclass hooks
     def _make_body(self, agent_id: str) -> Agent:
@@ -172,6 +174,18 @@ class TeamParticleEnv(ParallelEnv):
         """The agent leaves and does not come back: at once (see the module docstring), or
         with ``mid_episode=False`` at the next reset (it finishes the running episode)."""
         self._leave(agent_id, why="removed", now=mid_episode)
+
+    def set_roster(self, members, mid_episode: bool = False) -> None:
+        """Makes the roster ``members`` (a trainer's roster, which it owns): a named agent
+        that is not a member joins, a member that is not named leaves — at once with
+        ``mid_episode=True``, else at the next reset. Validated before anything changes."""
+        members = list(members) if not isinstance(members, str) else members
+        self.roster.check_members(members)
+        target = set(members)
+        for aid in self._ordered(target - self.roster.members):   # joins first: the
+            self._join(self.roster.team_of[aid], mid_episode, why="added", agent_id=aid)
+        for aid in self._ordered(self.roster.members - target):   # roster never empties
+            self._leave(aid, why="removed", now=mid_episode)
 
     def _episode_running(self) -> bool:
         return bool(self._in_physics) and self.steps < self.max_cycles
@@ -277,9 +291,29 @@ class TeamParticleEnv(ParallelEnv):
         return np.concatenate([agents.ravel(), lms.ravel()])
 
     # ================================================================ reset / step
+    def resume_state(self) -> dict:
+        """What the next reset of a copy of this env needs to go on as this one will: the
+        random state and episode count it starts from (a trainer's checkpoint keeps it,
+        `resume_from` applies it). An episode still running has no such state (its
+        bodies are not kept): then it is that episode's own start, played again."""
+        if self._rng_at_reset is not None and self._episode_running():
+            return {"rng": self._rng_at_reset, "episode": self._episode}
+        return {"rng": self.np_random.bit_generator.state, "episode": self._episode + 1}
+
+    def resume_from(self, state: dict) -> None:
+        """The next ``reset()`` starts from ``state`` (`resume_state`): same random draws,
+        same episode count, whatever seed it is given."""
+        self._resume = dict(state)
+
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
+        if self._resume is not None and self._resume["rng"] is not None:
+            self.np_random, _ = seeding.np_random(0)
+            self.np_random.bit_generator.state = self._resume["rng"]
+            self._episode = self._resume["episode"] - 1
+        elif seed is not None:
             self.np_random, _ = seeding.np_random(seed)
+        self._resume = None
+        self._rng_at_reset = self.np_random.bit_generator.state
         self._episode += 1
         self._leaving.clear()
         self._joined.clear()

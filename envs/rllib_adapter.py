@@ -70,6 +70,16 @@ class RLlibTeamEnv(MultiAgentEnv):
         self.par_env.remove_agent(agent_id, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)
 
+    def set_roster(self, members, mid_episode: bool = False) -> None:
+        self.par_env.set_roster(members, mid_episode=mid_episode)
+        self.agents = list(self.par_env.agents)
+
+    def resume_state(self) -> dict:
+        return self.par_env.resume_state()
+
+    def resume_from(self, state: dict) -> None:
+        self.par_env.resume_from(state)
+
     def render(self):
         return self.par_env.render()
 

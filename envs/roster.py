@@ -79,6 +79,11 @@ class Roster:
 
     def set_members(self, members) -> None:
         """Replaces the members with an explicit list of slot ids (validated first)."""
+        self.check_members(members)
+        self.members = set(members)
+
+    def check_members(self, members) -> None:
+        """``members`` is a non-empty list of distinct slot ids."""
         if isinstance(members, str) or not isinstance(members, Iterable):
             raise ValueError(f"members must be a list of agent ids, got {members!r}")
         members = list(members)
@@ -88,7 +93,6 @@ class Roster:
             raise ValueError(f"members {members} names an agent id twice")
         if not members:
             raise ValueError("members is empty; an episode needs at least one agent")
-        self.members = set(members)
 
     def check_free(self, agent_id, team: str) -> None:
         """``agent_id`` is a slot of ``team`` that is not a member now."""

@@ -55,8 +55,7 @@ class DynamicAgentsCallback(RLlibCallback):
     """
 
     def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
-        dyn = getattr(algorithm, "dynamic_agents", None)
-        if dyn is None:
+        if getattr(algorithm, "dynamic_agents", None) is None:
             return
-        dyn.on_iteration_end()
-        result["dynamic_agents"] = dyn.metrics()
+        algorithm.update_roster()
+        result["dynamic_agents"] = algorithm.dynamic_agents.metrics()

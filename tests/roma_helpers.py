@@ -5,6 +5,7 @@ import torch
 
 from rllib_roma import RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import roma_module_spec
+from rllib_roma.algorithms.roma.roster_sync import push_weights
 
 TINY = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
             value_feature_dim=8, block_hidden_dim=8)
@@ -144,7 +145,7 @@ def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr
         for a in agents:
             for name in ("policy_embedding", "policy_selector"):
                 a.target[name].copy_(getattr(a, name))
-    algo.dynamic_agents.push_weights()
+    push_weights(algo)
     return loss.item()
 
 

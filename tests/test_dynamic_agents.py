@@ -171,6 +171,59 @@ def test_new_module_with_learner_weights_on_every_remote_runner_before_first_ste
         algo.stop()
 
 
+def _env_rosters(algo):
+    """Each remote runner's view of the roster: its env_config and every live env's."""
+    return algo.env_runner_group.foreach_env_runner(
+        lambda r: (r.config.env_config["members"],
+                   [e.unwrapped.par_env.members for e in r.env.envs]),
+        local_env_runner=False)
+
+
+class CallCounter:
+    """Counts the driver's calls of the learner group's and runner group's methods."""
+
+    METHODS = {"learner_group": ("foreach_learner", "get_state", "set_state", "add_module"),
+               "env_runner_group": ("foreach_env_runner", "foreach_env_runner_async",
+                                    "sync_weights", "sync_env_runner_states")}
+
+    def __init__(self, algo, monkeypatch):
+        self.calls = []
+        for group, names in self.METHODS.items():
+            obj = getattr(algo, group)
+            for name in names:
+                monkeypatch.setattr(obj, name, self._wrap(f"{group}.{name}",
+                                                          getattr(obj, name)))
+
+    def _wrap(self, label, fn):
+        def counted(*args, **kwargs):
+            self.calls.append((label, kwargs.get("remote_worker_ids")))
+            return fn(*args, **kwargs)
+        return counted
+
+
+def test_a_join_is_one_learner_call_then_one_call_per_runner(ray_session, monkeypatch):
+    """Issue 13: module, start, freeze in one learner call; module, weights and roster in
+    one call to every runner; every env copy and env_config then hold the driver's roster."""
+    algo = config(num_env_runners=2).build_algo()
+    try:
+        algo.train()
+        counter = CallCounter(algo, monkeypatch)
+        algo.add_agents("red", mid_episode=True)
+        assert counter.calls == [("learner_group.foreach_learner", None),
+                                 ("env_runner_group.foreach_env_runner", None)]
+        counter.calls.clear()
+        algo.remove_agents(["green_0"], mid_episode=False)      # a leave: runners only
+        assert counter.calls == [("env_runner_group.foreach_env_runner", None)]
+        monkeypatch.undo()
+        members = algo.dynamic_agents.members
+        assert members == ["red_0", "red_1"]
+        assert algo.config.env_config["members"] == members
+        assert _env_rosters(algo) == [(members, [members, members])] * 2
+        algo.train()                                          # and training goes on
+    finally:
+        algo.stop()
+
+
 @pytest.mark.parametrize("algo", ALGORITHMS)
 @pytest.mark.parametrize("mid_episode", [False, True])
 def test_leave_masks_the_slot_keeps_the_module_and_a_return_needs_no_few_shot(

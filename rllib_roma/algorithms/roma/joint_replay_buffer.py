@@ -26,6 +26,9 @@ step, the arrays widen (rare; old rows get the new columns masked out).
 
 from __future__ import annotations
 
+import io
+import json
+
 import numpy as np
 
 
@@ -151,3 +154,43 @@ class JointReplayBuffer:
         token_slot = np.where(self.token_cols < self.num_agent_slots, self.token_cols, -1)
         batch["token_slot"] = np.broadcast_to(token_slot, (batch_size, len(token_slot))).copy()
         return batch
+
+    # ------------------------------------------------------------------ checkpoints
+    def to_bytes(self) -> bytes:
+        """Every stored row and the sampling state, ``np.savez_compressed``: what a
+        checkpoint with ``checkpoint_replay=True`` holds (most of a row is zeros: masked
+        token columns, empty agent columns)."""
+        n = len(self._data["agent_slot"]) if self._data else 0
+        size = min(self._size, n)
+        meta = np.array([self.capacity, self.num_agent_slots, self.num_tokens,
+                         self.token_dim, self.width, self._size, self._next, self.num_added])
+        arrays = {f"data_{k}": v[:size] for k, v in self._data.items()}
+        buf = io.BytesIO()
+        np.savez_compressed(buf, meta=meta, token_cols=self.token_cols,
+                            rng=np.frombuffer(json.dumps(self.rng.bit_generator.state).encode(),
+                                              np.uint8), **arrays)
+        return buf.getvalue()
+
+    def load_bytes(self, blob: bytes) -> None:
+        """The rows and sampling state of `to_bytes`; the shapes must be this buffer's."""
+        with np.load(io.BytesIO(blob)) as z:
+            cap, slots, tokens, dim, width, size, nxt, added = (int(x) for x in z["meta"])
+            mine = (self.capacity, self.num_agent_slots, self.num_tokens, self.token_dim)
+            if (cap, slots, tokens, dim) != mine:
+                raise ValueError(
+                    f"the checkpoint's replay has capacity, agent slots, tokens, token dim "
+                    f"{(cap, slots, tokens, dim)}; this algorithm's replay has {mine}: "
+                    "restore it with the same replay_capacity and env capacity")
+            data = {k[len("data_"):]: z[k] for k in z.files if k.startswith("data_")}
+            token_cols = z["token_cols"]
+            rng_state = json.loads(bytes(z["rng"]).decode())
+        self.token_cols, self.width = token_cols, width
+        self._data = {}
+        if data:
+            rows = len(data["agent_slot"])
+            self._data = self._alloc(rows, width, len(token_cols))
+            for k, v in data.items():
+                self._data[k][:rows] = v
+        self._size, self._next, self.num_added = size, nxt, added
+        self.rng.bit_generator.state = rng_state
+        self._rows_cache = (None,)

@@ -20,6 +20,8 @@ that guarantees a module exists on every env runner before its agent's first ste
 
 from __future__ import annotations
 
+import logging
+
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.callbacks.callbacks import RLlibCallback
@@ -35,6 +37,7 @@ from ray.rllib.utils.metrics import (
     TIMERS,
 )
 
+from rllib_roma.algorithms.roma import resume_state
 from rllib_roma.algorithms.roma.cycle_sampler import CycleSampler
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
@@ -51,7 +54,14 @@ from rllib_roma.algorithms.roma.dynamic_agents import (
 )
 from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
 from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+from rllib_roma.algorithms.roma.roster_sync import (
+    apply_roster_change,
+    push_weights,
+    sync_restarted_runners,
+)
 from rllib_roma.callbacks import DynamicAgentsCallback
+
+logger = logging.getLogger(__name__)
 
 REWARD_MODES = ("own", "team", "global")
 
@@ -77,6 +87,9 @@ ROMA_DEFAULTS = dict(
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
     exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
     exploration_timesteps=50_000,
+    # Checkpoints also hold the replay buffer (compressed; its size is in each result as
+    # `checkpoint_replay_mb`): a restored run learns from its first iteration.
+    checkpoint_replay=False,
 )
 
 # Agents joining and leaving (paper V). All are `RoMAConfig.dynamic_agents(...)` kwargs.
@@ -352,6 +365,9 @@ class RoMAConfig(AlgorithmConfig):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be > 0"
                                  + (" (or None)" if name == "selector_lr" else ""))
+        if not isinstance(self.checkpoint_replay, bool):
+            raise ValueError(f"checkpoint_replay={self.checkpoint_replay!r} is not allowed; "
+                             "it must be True or False")
         if self.token_encoder_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"token_encoder_dtype={self.token_encoder_dtype!r} is not "
                              "allowed; allowed: 'float32', 'bfloat16'")
@@ -381,6 +397,9 @@ class RoMAConfig(AlgorithmConfig):
 class RoMA(Algorithm):
     """RoMA: MATD3 with attention, ID embeddings and ensemble heads (paper IV–VI)."""
 
+    #: Size of the replay in the last checkpoint (``checkpoint_replay``), MB; None: none.
+    checkpoint_replay_mb: float | None = None
+
     @classmethod
     def get_default_config(cls) -> RoMAConfig:
         return RoMAConfig()
@@ -403,7 +422,8 @@ class RoMA(Algorithm):
                                         seed=self.config.seed)
         self._assembler = EpisodeAssembler()
         self._sampler = CycleSampler(self)
-        self.dynamic_agents = DynamicAgents(self)
+        self.dynamic_agents = DynamicAgents(self.config, probe.par_env, self.config.policies,
+                                            mc["slot_index"])
 
     def restore_env_runners(self, env_runner_group) -> list[int]:
         """RLlib's restore, then the current roster on the restarted runners.
@@ -416,7 +436,7 @@ class RoMA(Algorithm):
         """
         restored = super().restore_env_runners(env_runner_group)
         if restored:             # (the crashed runner's open chunks: `EpisodeAssembler`)
-            self.dynamic_agents.sync_restarted_runners(env_runner_group, restored)
+            sync_restarted_runners(self, env_runner_group, restored)
         return restored
 
     # ------------------------------------------------------------------ agents join / leave
@@ -428,12 +448,20 @@ class RoMA(Algorithm):
         module was kept (it left earlier) simply returns. They join at the envs' next
         reset, or during the running episodes with ``mid_episode=True``.
         """
-        return self.dynamic_agents.add_agents(team, count, mid_episode=mid_episode)
+        change = self.dynamic_agents.join(team, count, mid_episode=mid_episode)
+        apply_roster_change(self, change)
+        return change.event["agents"]
 
     def remove_agents(self, agent_ids, *, mid_episode: bool = True) -> None:
         """The agents leave: at once (``mid_episode=True``) or at the envs' next reset.
         Their modules are kept (see ``remove_module_after_episodes``)."""
-        self.dynamic_agents.remove_agents(agent_ids, mid_episode=mid_episode)
+        apply_roster_change(self, self.dynamic_agents.leave(agent_ids, mid_episode=mid_episode))
+
+    def update_roster(self) -> None:
+        """After an iteration (`DynamicAgentsCallback`): schedule entries that came due,
+        a due start-search option, the end of a few-shot phase, long absences."""
+        for change in self.dynamic_agents.iteration_end():
+            apply_roster_change(self, change)
 
     def load_module_weights(self, weights: dict) -> None:
         """Loads {module_id: state dict} (e.g. ``learner_group.get_state(...)`` of a model
@@ -445,7 +473,7 @@ class RoMA(Algorithm):
         from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
 
         self.learner_group.set_state({COMPONENT_LEARNER: {COMPONENT_RL_MODULE: weights}})
-        self.dynamic_agents.push_weights()
+        push_weights(self)
 
     def _ingest(self, episodes, env_runner_results) -> None:
         """Sampled episode chunks → metrics, finished episodes → replay rows."""
@@ -458,6 +486,9 @@ class RoMA(Algorithm):
         # Unfinished episodes of a crashed runner or rebuilt env: dropped, and counted here.
         self.metrics.log_value("dropped_incomplete_episodes",
                                self._assembler.dropped_episodes, window=1)
+        if self.checkpoint_replay_mb is not None:     # the last checkpoint's replay size
+            self.metrics.log_value("checkpoint_replay_mb", self.checkpoint_replay_mb,
+                                   window=1)
 
     def finish_in_flight_sampling(self) -> None:
         """Collects a request sent during the last cycle (``sample_while_learning``) into
@@ -470,21 +501,40 @@ class RoMA(Algorithm):
         self._assembler.drop_all()
 
     def get_state(self, components=None, *, not_components=None, **kwargs):
+        """RLlib's state, the roster (`DynamicAgents`), random and env states
+        (`resume_state.py`) and, with ``checkpoint_replay``, the replay buffer."""
         state = super().get_state(components, not_components=not_components, **kwargs)
-        state["dynamic_agents"] = self.dynamic_agents.get_state()
+        if self._check_component("dynamic_agents", components, not_components):
+            state["dynamic_agents"] = self.dynamic_agents.get_state()
+        if self._check_component("resume_state", components, not_components):
+            state["resume_state"] = resume_state.capture(self)
+        if self.config.checkpoint_replay and \
+                self._check_component("replay", components, not_components):
+            state["replay"] = self.replay.to_bytes()
+            self.checkpoint_replay_mb = round(len(state["replay"]) / 2**20, 3)
+            logger.info("RoMA checkpoint: replay of %d rows, %.1f MB compressed",
+                        len(self.replay), self.checkpoint_replay_mb)
         return state
 
     def set_state(self, state) -> None:
         self._sampler.discard()                  # sampled for the run being replaced
         super().set_state(state)
+        if "replay" in state:
+            self.replay.load_bytes(state["replay"])
         if "dynamic_agents" in state:          # same phase, budget and frozen set
-            self.dynamic_agents.set_state(state["dynamic_agents"])
+            self.dynamic_agents.set_state(state["dynamic_agents"],
+                                          module_ids=list(self.config.policies))
+            apply_roster_change(self, self.dynamic_agents.freeze_change())
+            apply_roster_change(self, self.dynamic_agents.roster_change())
+        if "resume_state" in state:
+            resume_state.restore(self, state["resume_state"])
 
     def training_step(self) -> None:
         cfg = self.config
         # Entries at episode 0 (and any a restored state left due): here rather than in
         # setup(), so that a checkpoint's state (set after setup) is not applied twice.
-        self.dynamic_agents.apply_due_schedule()
+        for change in self.dynamic_agents.due_schedule():
+            apply_roster_change(self, change)
         overlap = cfg.overlaps_sampling and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = self._sampler.next_cycle(overlap)

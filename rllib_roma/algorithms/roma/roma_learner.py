@@ -1,4 +1,5 @@
-"""Framework-agnostic part of RoMA's learner: what RLlib's Learner must not do to us."""
+"""Framework-agnostic part of RoMA's learner: what RLlib's Learner must not do to us, and
+the one call per roster change (`change_agents`)."""
 
 from __future__ import annotations
 
@@ -25,3 +26,27 @@ class RoMALearner(Learner):
         # RoMA's loss couples all agents (one centralized critic pass); the torch learner
         # overrides `compute_losses` as a whole, so this per-module hook is never used.
         raise NotImplementedError("RoMA computes one joint loss in compute_losses")
+
+    def change_agents(self, *, new_specs=None, start_from=(), restart=None, freeze=False,
+                      trainable=None, lr=None):
+        """Everything a roster change does on a learner, in one call (`roster_sync.py`).
+
+        ``new_specs``: {agent id: module spec} to build (`Learner.add_module`: module,
+        optimizers, config), started from the mean of ``start_from`` (`start_join`);
+        ``restart``: {agent id: agents whose mean it starts from now} (a start search's
+        option); ``freeze``: apply ``trainable`` (`set_trainable_agents`, ``lr`` for
+        them). Returns (the multi-module spec if modules were added, the inference-only
+        weights of every module if any weight changed), for the driver and env runners.
+        """
+        new_specs, restart = dict(new_specs or {}), dict(restart or {})
+        for module_id, spec in new_specs.items():
+            self.add_module(module_id=module_id, module_spec=spec)
+        if new_specs:
+            self.start_join(list(new_specs), list(start_from))
+        for module_id, source in restart.items():
+            self.init_agent_modules([module_id], list(source))
+        if freeze:
+            self.set_trainable_agents(trainable, lr=lr)
+        spec = self.config.rl_module_spec if new_specs else None
+        weights = self.module.get_state(inference_only=True) if new_specs or restart else None
+        return spec, weights

@@ -392,7 +392,10 @@ class RoMAMultiRLModule(MultiRLModule):
                 "must join through the algorithm (algo.add_agents(...) or the env_config "
                 "schedule), which creates their modules everywhere first, not through a "
                 "direct env.add_agent(...) call on an env runner's env")
-        mids = [m for m in batch if m != SHARED_MODULE_ID]
+        # Slot order, not the batch's: RLlib's connectors order modules by set iteration
+        # (string hashes differ per process), and the random draws below go in this order,
+        # so a seeded run would otherwise act differently in every process.
+        mids = sorted((m for m in batch if m != SHARED_MODULE_ID), key=self.slot_of)
         if not mids:
             return {}
         obs = [batch[m][Columns.OBS] for m in mids]
