@@ -122,6 +122,7 @@ def test_ablations_build_and_train(ray_session, ablation):
     ({"sample_while_learning": True}, "sample_while_learning=True needs num_env_runners >= 1"),
     ({"sample_while_learning": 1}, "sample_while_learning=1 is not allowed"),
     ({"token_encoder_dtype": "float16"}, "token_encoder_dtype='float16' is not allowed"),
+    ({"checkpoint_replay": "yes"}, "checkpoint_replay='yes' is not allowed"),
 ])
 def test_bad_config_values(training, needle):
     with pytest.raises(ValueError) as err:

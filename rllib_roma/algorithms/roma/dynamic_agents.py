@@ -362,6 +362,17 @@ class DynamicAgents:
                 "absent_since": dict(self.absent_since), "events": list(self.events),
                 "search": self.search.get_state() if self.search is not None else None}
 
+    def check_state(self, state: dict[str, Any]) -> None:
+        """A checkpoint's roster must fit this env (its slots); checked before a restore
+        changes anything."""
+        try:
+            copy.deepcopy(self.roster).set_members(state["members"])
+        except ValueError as err:
+            raise ValueError(
+                f"the checkpoint's roster {state['members']} does not fit this algorithm's "
+                f"env (slots per team: {self.roster.capacity}): {err}. Build the algorithm "
+                "with the checkpoint's env_config (its capacity) to restore it") from None
+
     def set_state(self, state: dict[str, Any], module_ids=None) -> None:
         """``module_ids``: the restored algorithm's modules (used where ``state`` is from a
         checkpoint that did not record them)."""

@@ -38,6 +38,11 @@ from ray.rllib.utils.metrics import (
 )
 
 from rllib_roma.algorithms.roma import resume_state
+from rllib_roma.algorithms.roma.checkpoint_checks import (
+    check_checkpoint_class,
+    read_roster_file,
+    write_roster_file,
+)
 from rllib_roma.algorithms.roma.cycle_sampler import CycleSampler
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
@@ -516,7 +521,37 @@ class RoMA(Algorithm):
                         len(self.replay), self.checkpoint_replay_mb)
         return state
 
+    @classmethod
+    def from_checkpoint(cls, path, filesystem=None, **kwargs):
+        """RLlib's, after checking that ``path`` is a checkpoint of this algorithm."""
+        if filesystem is None:
+            check_checkpoint_class(path, cls)
+        return super().from_checkpoint(path, filesystem, **kwargs)
+
+    def save_to_path(self, path=None, *, state=None, filesystem=None, use_msgpack=False):
+        """RLlib's checkpoint, plus ``roster.json`` (members, modules, phase): readable
+        without unpickling, and checked before a restore changes anything."""
+        path = super().save_to_path(path, state=state, filesystem=filesystem,
+                                    use_msgpack=use_msgpack)
+        if filesystem is None and "://" not in str(path):
+            write_roster_file(path, self.dynamic_agents.get_state())
+        return path
+
+    def restore_from_path(self, path, *, component=None, filesystem=None, **kwargs):
+        """RLlib's, after checking that ``path`` is a checkpoint of this algorithm whose
+        roster fits this env (RLlib restores the learners and runners before the
+        algorithm's own state, so a misfit found later would leave a mixed state)."""
+        if component is None and filesystem is None:
+            check_checkpoint_class(path, type(self))
+            roster = read_roster_file(path)
+            if roster is not None:
+                self.dynamic_agents.check_state(roster)
+        return super().restore_from_path(path, component=component, filesystem=filesystem,
+                                         **kwargs)
+
     def set_state(self, state) -> None:
+        if "dynamic_agents" in state:          # before anything changes
+            self.dynamic_agents.check_state(state["dynamic_agents"])
         self._sampler.discard()                  # sampled for the run being replaced
         super().set_state(state)
         if "replay" in state:

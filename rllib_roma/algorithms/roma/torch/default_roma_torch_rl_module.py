@@ -399,6 +399,8 @@ class RoMAMultiRLModule(MultiRLModule):
         if not mids:
             return {}
         obs = [batch[m][Columns.OBS] for m in mids]
+        for m, o in zip(mids, obs, strict=True):
+            _check_observation(m, o, self.cfg)
         sizes = [len(o["tokens"]) for o in obs]
         tokens = torch.cat([o["tokens"] for o in obs]).float()
         mask = torch.cat([o["mask"] for o in obs]) > 0.5
@@ -430,6 +432,23 @@ class RoMAMultiRLModule(MultiRLModule):
 
     def _forward(self, batch, **kwargs):
         return self._act(batch, explore=False, t=None)
+
+
+def _check_observation(agent: str, obs, cfg: dict) -> None:
+    """A user env's observation, before it reaches the networks: the declared token shape
+    and finite numbers (else torch fails inside RLlib, or NaNs reach replay and weights)."""
+    tokens, mask = obs["tokens"], obs["mask"]
+    want = (cfg["num_tokens"], cfg["token_dim"])
+    if tuple(tokens.shape[1:]) != want or tuple(mask.shape[1:]) != want[:1]:
+        raise ValueError(
+            f"observation of agent {agent!r} has tokens of shape {tuple(tokens.shape[1:])} "
+            f"and mask {tuple(mask.shape[1:])}; the env's observation space declares "
+            f"tokens {want} and mask {want[:1]}: the env must return what its space says")
+    if not (torch.isfinite(tokens).all() and torch.isfinite(mask).all()):
+        bad = torch.nonzero(~torch.isfinite(tokens))
+        where = f" (tokens{tuple(bad[0].tolist()[1:])})" if len(bad) else " (mask)"
+        raise ValueError(f"observation of agent {agent!r} holds NaN or inf{where}; RoMA "
+                         "needs finite observations: fix the env (or clip its values)")
 
 
 def exploration_epsilon(cfg: dict, t: int) -> float:

@@ -1,0 +1,353 @@
+"""Churn soak (issue 13, part 4): a long RoMA run in which agents never stop coming and
+going, with its invariants checked after every iteration.
+
+    python benchmarks/churn_soak.py                    # 1000 episodes, 2 remote runners
+    python benchmarks/churn_soak.py --episodes 100     # the short version (tests/)
+
+Churn: after every iteration, with probability ``--join-prob`` one agent joins a random
+team that has room (``mid_episode`` at random) and with ``--leave-prob`` a random member
+leaves (at once or at the next reset) — all through the Python API; the env's own
+``schedule`` adds more (joins at fixed episodes, and red_0, which the random leaves never
+touch, leaves at 60 % of the run); ``dropout_prob`` 0.2 takes agents offline inside the
+envs. Few-shot phases are short (``--few-shot-episodes``) so that joins land inside a
+running phase (overlapping phases), and a module absent ``--remove-after`` episodes is
+removed, so a slot that comes back later gets a new module and a new phase.
+
+Invariants, every iteration (a violation is recorded with its iteration, never skipped):
+
+* replay: each row added this iteration holds only agents that were members in one of
+  the last three iterations (an episode spans at most two), no slot twice, and only
+  finite numbers;
+* no NaN or inf in the losses or in any weight of the learner;
+* every member has its module on every env runner, and every runner's ``env_config`` and
+  live envs hold the driver's roster;
+* memory: the driver's and the runners' resident memory (RSS), reported per 100
+  episodes; the replay is capped (``--replay-capacity`` rows) so that a growing curve after
+  it fills is a leak, not data. The run "levels off" if the driver's RSS grows less than
+  ``--level-mb`` MB per 100 episodes over the second half.
+
+Writes ``benchmarks/results/churn_soak.json`` (per-iteration rows, counts, verdicts,
+command, versions, machine) and ``churn_soak.png`` (roster size, return, memory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from run_metadata import base_metadata  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TEAMS = ("green", "red")
+PROTECTED = "red_0"          # random leaves spare it; the schedule takes it out
+#: ``--small-network``: the test suite's short soak checks the machinery, not learning.
+SMALL_NETWORK = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
+                     value_feature_dim=8, block_hidden_dim=8)
+
+
+def build_config(args):
+    from ray.rllib.callbacks.callbacks import RLlibCallback
+
+    from rllib_roma import RoMAConfig
+    from rllib_roma.algorithms.roma.joint_episodes import DEPARTURE_INFO_KEY
+
+    class CountDropouts(RLlibCallback):
+        """Agents that went offline in an episode (the env's ``dropout_prob``)."""
+
+        def on_episode_end(self, *, episode, metrics_logger=None, **kwargs):
+            n = 0
+            for sa in episode.agent_episodes.values():
+                infos = sa.get_infos()
+                if len(infos) and isinstance(infos[-1], dict) and \
+                        infos[-1].get(DEPARTURE_INFO_KEY) == "dropout":
+                    n += 1
+            metrics_logger.log_value("dropouts", n, reduce="sum", clear_on_reduce=True)
+
+    at = [int(args.episodes * f) for f in (0.1, 0.35, 0.6)]
+    schedule = [{"at_episode": at[0], "join": {"green": 1}},
+                {"at_episode": at[1], "join": {"red": 1}},
+                {"at_episode": at[2], "leave": [PROTECTED]}]
+    return (RoMAConfig()
+            .environment("finding_home", env_config={
+                "num_green": 2, "num_red": 2, "capacity": args.capacity,
+                "dropout_prob": args.dropout_prob, "schedule": schedule})
+            .env_runners(num_env_runners=args.num_env_runners, num_envs_per_env_runner=2)
+            .training(**SMALL_NETWORK if args.small_network else {},
+                      replay_capacity=args.replay_capacity,
+                      train_batch_size_per_learner=args.batch_size,
+                      num_steps_sampled_before_learning_starts=500)
+            .dynamic_agents(few_shot_episodes=args.few_shot_episodes,
+                            remove_module_after_episodes=args.remove_after,
+                            init_search_episodes=4)
+            .callbacks(CountDropouts)
+            .debugging(seed=args.seed)), schedule
+
+
+# ---------------------------------------------------------------------------- churn
+def random_change(algo, rng, args, counts) -> None:
+    """At most one random join and one random leave, through the Python API."""
+    dyn = algo.dynamic_agents
+    if rng.random() < args.join_prob:
+        # Keep one free slot per team: the schedule's joins must always fit.
+        room = [t for t in TEAMS if dyn.team_counts()[t] < args.capacity - 1]
+        if room:
+            team = str(rng.choice(room))
+            before = dyn.phase == "few_shot"
+            ids = algo.add_agents(team, mid_episode=bool(rng.random() < 0.5))
+            new = dyn.events[-1]["new"]
+            counts["joins"] += 1
+            counts["new_modules"] += len(new)
+            counts["overlapping_joins"] += int(before and bool(new))
+            counts["last"] = f"join {ids}"
+    if rng.random() < args.leave_prob:
+        members = [m for m in dyn.members if m != PROTECTED]
+        if len(dyn.members) > 2 and members:
+            aid = str(rng.choice(members))
+            algo.remove_agents([aid], mid_episode=bool(rng.random() < 0.5))
+            counts["leaves"] += 1
+
+
+# ---------------------------------------------------------------------------- checks
+def check_invariants(algo, recent_members, rows_before: int, updates_before: int,
+                     result: dict) -> list[str]:
+    """The invariants of the module docstring; returns the violations found."""
+    import torch
+
+    bad = []
+    dyn = algo.dynamic_agents
+    slot_index = algo.roma_model_config["slot_index"]
+    allowed = {slot_index[a] for members in recent_members for a in members}
+    new_rows = min(algo.replay.num_added - rows_before, len(algo.replay))
+    if new_rows:
+        data = algo.replay._data
+        idx = (np.arange(algo.replay._next - new_rows, algo.replay._next)
+               % len(data["agent_slot"]))
+        slots = data["agent_slot"][idx]
+        present = slots[slots >= 0]
+        stray = sorted(set(present.tolist()) - allowed)
+        if stray:
+            bad.append(f"replay rows hold slots {stray} that were not members lately")
+        for row in slots:
+            row = row[row >= 0]
+            if len(set(row.tolist())) != len(row):
+                bad.append(f"a replay row holds a slot twice: {row.tolist()}")
+                break
+        for key in ("obs_tokens", "next_tokens", "rewards"):
+            if not np.isfinite(data[key][idx]).all():
+                bad.append(f"replay column {key} holds NaN or inf")
+    learner = result.get("learners", {}).get("__shared__", {})
+    critic, actor = learner.get("critic_loss"), learner.get("actor_loss")
+    # A loss of NaN with no update in this iteration is RLlib's mean of an empty window
+    # (replay filling, a start search running, no policy step); after an update it is
+    # the learner's. A real NaN also reaches the weights, which are checked next.
+    updated = critic_updates(algo) > updates_before
+    if critic is not None and (math.isinf(float(critic)) or
+                               (updated and math.isnan(float(critic)))):
+        bad.append(f"critic_loss is {critic} after {critic_updates(algo) - updates_before}"
+                   " updates")
+    if actor is not None and math.isinf(float(actor)):
+        bad.append(f"actor_loss is {actor}")
+    module = algo.learner_group._learner.module
+    for mid in module.keys():
+        for name, p in module[mid].state_dict().items():
+            if p.is_floating_point() and not torch.isfinite(p).all():
+                bad.append(f"weight {mid}/{name} holds NaN or inf")
+    members = dyn.members
+
+    def runner_view(r):
+        import psutil
+        envs = [e.unwrapped.par_env.members for e in r.env.envs] if r.env else []
+        return (sorted(r.module.keys()), r.config.env_config.get("members"), envs,
+                psutil.Process().memory_info().rss / 2**20)
+
+    views = algo.env_runner_group.foreach_env_runner(runner_view, local_env_runner=False)
+    if len(views) != algo.config.num_env_runners:
+        bad.append(f"{len(views)} of {algo.config.num_env_runners} env runners answered")
+    for i, (mods, env_members, envs, _) in enumerate(views):
+        if missing := sorted(set(members) - set(mods)):
+            bad.append(f"runner {i + 1} has no module for members {missing}")
+        if env_members is not None and env_members != members:   # None: the team sizes
+            bad.append(f"runner {i + 1} env_config members {env_members} != {members}")
+        if any(e != members for e in envs):
+            bad.append(f"runner {i + 1} envs hold rosters {envs} != {members}")
+    result["_runner_rss_mb"] = [v[3] for v in views]
+    return bad
+
+
+def critic_updates(algo) -> int:
+    return int(algo.learner_group._learner.module.shared.critic_update_count.item())
+
+
+# ---------------------------------------------------------------------------- run
+def soak(args) -> dict:
+    import psutil
+
+    algo_config, schedule = build_config(args)
+    algo = algo_config.build_algo()
+    rng = np.random.default_rng(args.seed)
+    proc = psutil.Process()
+    counts = collections.Counter()
+    recent = collections.deque([algo.dynamic_agents.members], maxlen=3)
+    rows, violations = [], []
+    t0 = time.perf_counter()
+    try:
+        while algo.dynamic_agents.episodes < args.episodes:
+            before_rows, before_updates = algo.replay.num_added, critic_updates(algo)
+            result = algo.train()
+            dyn = algo.dynamic_agents
+            recent.append(dyn.members)
+            bad = check_invariants(algo, list(recent), before_rows, before_updates, result)
+            violations += [{"iteration": algo.training_iteration, "what": b} for b in bad]
+            counts["dropouts"] += int(result["env_runners"].get("dropouts", 0) or 0)
+            er = result["env_runners"]
+            rows.append({
+                "iteration": algo.training_iteration, "episodes": dyn.episodes,
+                "num_agents": len(dyn.members), "roster": dyn.members, "phase": dyn.phase,
+                "num_modules": len(dyn.modules),
+                "return_mean": float(er["episode_return_mean"])
+                if er.get("episode_return_mean") is not None else None,
+                "driver_rss_mb": round(proc.memory_info().rss / 2**20, 1),
+                "runner_rss_mb": [round(v, 1) for v in result.pop("_runner_rss_mb")],
+                "replay_rows": len(algo.replay), "violations": len(bad),
+                "seconds": round(time.perf_counter() - t0, 1)})
+            print(f"[soak] iter {rows[-1]['iteration']:4d} | episodes {dyn.episodes:5d} | "
+                  f"{dyn.roster_label():<14} | {dyn.phase:<9} | modules "
+                  f"{len(dyn.modules)} | driver {rows[-1]['driver_rss_mb']:7.1f} MB | "
+                  f"runners {rows[-1]['runner_rss_mb']} MB | violations {len(violations)}",
+                  flush=True)
+            for b in bad:
+                print(f"[soak]   violation: {b}", flush=True)
+            recent.append(dyn.members)
+            random_change(algo, rng, args, counts)
+            recent.append(algo.dynamic_agents.members)
+        events = algo.dynamic_agents.events
+    finally:
+        algo.stop()
+    counts["schedule_changes"] = sum(e["source"] == "schedule" for e in events)
+    counts["few_shot_phases"] = sum(e["event"] == "join" and bool(e.get("new"))
+                                    for e in events)
+    counts["modules_removed"] = sum(e["event"] == "remove_module" for e in events)
+    counts.pop("last", None)
+    return {"rows": rows, "violations": violations, "counts": dict(counts),
+            "schedule": schedule, "memory": memory_summary(rows, args.level_mb),
+            "wall_seconds": round(time.perf_counter() - t0, 1)}
+
+
+def memory_summary(rows, level_mb: float) -> dict:
+    """Driver / runner RSS per 100 episodes, and the slope over the second half."""
+    eps = np.array([r["episodes"] for r in rows], float)
+    driver = np.array([r["driver_rss_mb"] for r in rows], float)
+    runners = np.array([max(r["runner_rss_mb"] or [0.0]) for r in rows], float)
+    per_100 = []
+    for e in range(100, int(eps.max()) + 1, 100):
+        i = int(np.searchsorted(eps, e))
+        if i < len(rows):
+            per_100.append({"episodes": int(eps[i]), "driver_rss_mb": driver[i],
+                            "max_runner_rss_mb": runners[i]})
+    half = eps >= eps.max() / 2
+
+    def slope(y):
+        if half.sum() < 3 or np.ptp(eps[half]) == 0:
+            return None
+        return float(np.polyfit(eps[half], y[half], 1)[0] * 100)
+
+    d, r = slope(driver), slope(runners)
+    return {"per_100_episodes": per_100,
+            "driver_slope_mb_per_100_episodes_second_half": d,
+            "runner_slope_mb_per_100_episodes_second_half": r,
+            "level_mb_per_100_episodes": level_mb,
+            "levels_off": None if d is None else bool(d < level_mb and (r or 0) < level_mb)}
+
+
+def plot(out: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = out["rows"]
+    eps = [r["episodes"] for r in rows]
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    ax[0].step(eps, [r["num_agents"] for r in rows], where="post", label="agents")
+    ax[0].step(eps, [r["num_modules"] for r in rows], where="post", label="modules")
+    ax[0].set_ylabel("roster size")
+    ax[0].legend()
+    ax[1].plot(eps, [r["return_mean"] for r in rows])
+    ax[1].set_ylabel("episode return (mean)")
+    ax[2].plot(eps, [r["driver_rss_mb"] for r in rows], label="driver")
+    ax[2].plot(eps, [max(r["runner_rss_mb"] or [0]) for r in rows], label="largest runner")
+    ax[2].set_ylabel("RSS (MB)")
+    ax[2].set_xlabel("episodes")
+    ax[2].legend()
+    c = out["counts"]
+    fig.suptitle(f"churn soak: {c.get('joins', 0)} joins, {c.get('leaves', 0)} leaves, "
+                 f"{c.get('schedule_changes', 0)} schedule changes, "
+                 f"{c.get('dropouts', 0)} dropouts, {len(out['violations'])} violations")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-env-runners", type=int, default=2)
+    p.add_argument("--capacity", type=int, default=4, help="slots per team")
+    p.add_argument("--dropout-prob", type=float, default=0.2)
+    p.add_argument("--join-prob", type=float, default=0.3, help="per iteration")
+    p.add_argument("--leave-prob", type=float, default=0.3, help="per iteration")
+    p.add_argument("--few-shot-episodes", type=int, default=40)
+    p.add_argument("--remove-after", type=int, default=20,
+                   help="episodes of absence after which a module is removed")
+    p.add_argument("--replay-capacity", type=int, default=5000)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--small-network", action="store_true",
+                   help="tiny layers (the short soak in tests/)")
+    p.add_argument("--level-mb", type=float, default=2.0,
+                   help="largest RSS growth per 100 episodes (second half) that counts as "
+                        "levelled off")
+    p.add_argument("--out", default=str(RESULTS / "churn_soak.json"))
+    return p.parse_args(argv)
+
+
+def main(argv=None, init_ray_here: bool = True) -> dict:
+    args = parse_args(argv)
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")   # Ray on 127.0.0.1
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    import torch
+
+    import rllib_roma  # noqa: F401
+
+    torch.set_num_threads(1)
+    if init_ray_here:
+        from rllib_roma.ray_setup import init_ray
+        init_ray(num_cpus=max(2, args.num_env_runners), logging_level="ERROR",
+                 log_to_driver=False)
+    out = {**base_metadata(), "args": vars(args), **soak(args)}
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=1))
+    plot(out, path.with_suffix(".png"))
+    m, c = out["memory"], out["counts"]
+    print(f"[soak] {out['rows'][-1]['episodes']} episodes, {c.get('joins', 0)} joins "
+          f"({c.get('overlapping_joins', 0)} inside a running few-shot phase), "
+          f"{c.get('leaves', 0)} leaves, {c.get('schedule_changes', 0)} schedule changes, "
+          f"{c.get('dropouts', 0)} dropouts, {c.get('modules_removed', 0)} modules removed; "
+          f"violations {len(out['violations'])}; driver RSS slope "
+          f"{m['driver_slope_mb_per_100_episodes_second_half']} MB/100 episodes "
+          f"(levels off: {m['levels_off']}); {out['wall_seconds']} s -> {path}", flush=True)
+    return out
+
+
+if __name__ == "__main__":
+    main()
