@@ -1,4 +1,6 @@
-"""RLlib callbacks shipped with rllib-roma."""
+"""RLlib callbacks shipped with rllib-roma: the progress line. (RoMA's own
+`DynamicAgentsCallback` lives with the algorithm, `algorithms/roma/dynamic_agents_callback.py`;
+it is re-exported here for older imports.)"""
 
 from __future__ import annotations
 
@@ -6,6 +8,9 @@ import numpy as np
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+from rllib_roma.algorithms.roma.dynamic_agents_callback import (  # noqa: F401
+    DynamicAgentsCallback,
+)
 
 
 def progress_line(result: dict, members=None) -> str:
@@ -44,18 +49,3 @@ class ProgressLine(RLlibCallback):
     def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
         dyn = getattr(algorithm, "dynamic_agents", None)
         print(progress_line(result, dyn.members if dyn is not None else None), flush=True)
-
-
-class DynamicAgentsCallback(RLlibCallback):
-    """Drives `RoMA`'s roster after every iteration: schedule joins/leaves that came due
-    (new module ids, few-shot freeze), the end of a few-shot phase, long absences.
-
-    `on_train_result` runs synchronously in the driver (`Algorithm.log_result`), where
-    `add_module`/`remove_module` are safe. `RoMAConfig` always keeps this callback first.
-    """
-
-    def on_train_result(self, *, algorithm, metrics_logger=None, result, **kwargs):
-        if getattr(algorithm, "dynamic_agents", None) is None:
-            return
-        algorithm.update_roster()
-        result["dynamic_agents"] = algorithm.dynamic_agents.metrics()

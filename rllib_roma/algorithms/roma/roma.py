@@ -57,6 +57,7 @@ from rllib_roma.algorithms.roma.dynamic_agents import (
     NEW_AGENT_INITS,
     DynamicAgents,
 )
+from rllib_roma.algorithms.roma.dynamic_agents_callback import DynamicAgentsCallback
 from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
 from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
 from rllib_roma.algorithms.roma.roster_sync import (
@@ -64,7 +65,6 @@ from rllib_roma.algorithms.roma.roster_sync import (
     push_weights,
     sync_restarted_runners,
 )
-from rllib_roma.callbacks import DynamicAgentsCallback
 
 logger = logging.getLogger(__name__)
 
