@@ -72,7 +72,7 @@ class RosterChange:
     ``members``: the roster after it (None: unchanged); ``new_agents``: modules to build,
     started from the mean of ``start_from``; ``restart``: {agent: agents whose mean it
     starts from now}; ``freeze``: set the trainable agents to ``trainable`` (None: all);
-    ``remove_modules``: modules to remove; ``event``: what the event log records.
+    ``remove_modules``: modules to remove; ``events``: what the event log records.
     """
 
     members: list[str] | None = None
@@ -83,7 +83,7 @@ class RosterChange:
     freeze: bool = False
     trainable: list[str] | None = None
     remove_modules: list[str] = field(default_factory=list)
-    event: dict[str, Any] | None = None
+    events: list[dict[str, Any]] = field(default_factory=list)
 
 
 class DynamicAgents:
@@ -179,7 +179,7 @@ class DynamicAgents:
         return RosterChange(
             members=self.members, mid_episode=mid_episode, new_agents=new,
             start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
-            event=self.event("join", ids, source, new=new, returning=returning))
+            events=[self.event("join", ids, source, new=new, returning=returning)])
 
     def _start_few_shot(self, new: list[str], reference: list[str]) -> None:
         cfg = self.config
@@ -204,13 +204,15 @@ class DynamicAgents:
             return teammates or self.members
         return self.members
 
-    def _search_change(self, finish: bool = False) -> RosterChange | None:
+    def _search_change(self, finish: bool = False, applies=None) -> RosterChange | None:
         """The "search" start: the next option (or an agent's final choice) once the
         current one has been worn for ``init_search_episodes`` episodes; all final
-        choices at once with ``finish`` (the few-shot budget ran out)."""
+        choices at once with ``finish`` (the few-shot budget ran out); or the given
+        ``applies`` (an agent left or a module was removed)."""
         if self.search is None:
             return None
-        applies = self.search.finish_now() if finish else self.search.step()
+        if applies is None:
+            applies = self.search.finish_now() if finish else self.search.step()
         restart = {agent: (self.search.mean_of[agent] if option == MEAN else [option])
                    for agent, option in applies}
         if applies:
@@ -230,7 +232,8 @@ class DynamicAgents:
             return None
         # An agent that has chosen trains from now on.
         return RosterChange(restart=restart, freeze=bool(applies),
-                            trainable=self.trainable_now(), event=event)
+                            trainable=self.trainable_now(),
+                            events=[event] if event is not None else [])
 
     def nothing_trains(self) -> bool:
         """A few-shot phase in which every learning agent is still in its start search:
@@ -266,8 +269,16 @@ class DynamicAgents:
         self.roster = trial
         for aid in agent_ids:
             self.absent_since[aid] = self.episodes
-        return RosterChange(members=self.members, mid_episode=mid_episode,
-                            event=self.event("leave", agent_ids, source))
+        change = RosterChange(members=self.members, mid_episode=mid_episode,
+                              events=[self.event("leave", agent_ids, source)])
+        if self.search is not None:       # a leaver still in its start search ends it
+            applies = [a for aid in agent_ids for a in self.search.leave(aid)]
+            search = self._search_change(applies=applies)
+            if search is not None:
+                change.restart, change.freeze = search.restart, search.freeze
+                change.trainable = search.trainable
+                change.events += search.events
+        return change
 
     def _long_absent_changes(self) -> Iterator[RosterChange]:
         after = self.config.remove_module_after_episodes
@@ -278,8 +289,13 @@ class DynamicAgents:
                 self.modules.remove(aid)
                 self.learning = [a for a in self.learning if a != aid]
                 del self.absent_since[aid]
-                yield RosterChange(remove_modules=[aid],
-                                   event=self.event("remove_module", [aid], "absence"))
+                search = self._search_change(applies=self.search.forget(aid)) \
+                    if self.search is not None else None
+                yield RosterChange(
+                    remove_modules=[aid], restart=search.restart if search else {},
+                    freeze=self.phase == "few_shot", trainable=self.trainable_now(),
+                    events=[self.event("remove_module", [aid], "absence"),
+                            *(search.events if search else [])])
 
     # ------------------------------------------------------------------ per iteration
     def observe_episodes(self, episodes) -> None:
@@ -327,10 +343,10 @@ class DynamicAgents:
             if self.config.adaptation_mode == "few_shot_fine_tune":
                 self.phase, self.learning = "fine_tune", []
                 yield RosterChange(freeze=True, trainable=None,
-                                   event=self.event("fine_tune", [], "budget"))
+                                   events=[self.event("fine_tune", [], "budget")])
             else:
-                yield RosterChange(event=self.event("few_shot_budget_spent",
-                                                     self.learning, "budget"))
+                yield RosterChange(events=[self.event("few_shot_budget_spent",
+                                                      self.learning, "budget")])
         yield from self._long_absent_changes()
 
     def metrics(self) -> dict[str, Any]:

@@ -455,7 +455,7 @@ class RoMA(Algorithm):
         """
         change = self.dynamic_agents.join(team, count, mid_episode=mid_episode)
         apply_roster_change(self, change)
-        return change.event["agents"]
+        return change.events[0]["agents"]
 
     def remove_agents(self, agent_ids, *, mid_episode: bool = True) -> None:
         """The agents leave: at once (``mid_episode=True``) or at the envs' next reset.

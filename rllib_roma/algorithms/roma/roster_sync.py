@@ -64,8 +64,8 @@ def apply_roster_change(algo, change: RosterChange) -> None:
         # RLlib resets the runners' ongoing episodes on `remove_module`
         # (`algorithm.py:2716`): their open chunks never finish.
         algo.drop_open_episodes()
-    if change.event is not None:
-        dyn.log(change.event, algo.training_iteration)
+    for event in change.events:
+        dyn.log(event, algo.training_iteration)
 
 
 def _agent_spec(algo, inference_only: bool):

@@ -86,6 +86,40 @@ class StartSearch:
             out += self._decide()
         return out
 
+    def leave(self, agent: str) -> list[tuple[str, str]]:
+        """``agent`` left before its search ended: it keeps the best option it has tried
+        (the current one's returns so far count), or its start if it has tried none.
+        Returns what to apply now."""
+        if agent not in self.agents:
+            return []
+        if self.agents[0] == agent:
+            return self._decide()
+        self.agents.remove(agent)
+        self.chosen[agent] = MEAN                 # waiting agents wear their start
+        return []
+
+    def forget(self, module_id: str) -> list[tuple[str, str]]:
+        """``module_id``'s module was removed: no agent searches with it any more, and it
+        is no option or part of a mean. Returns what to apply now (the current agent
+        moves on if it wore the removed option)."""
+        out = self.leave(module_id)
+        for refs in self.mean_of.values():
+            if module_id in refs:
+                refs.remove(module_id)
+        if module_id not in self.options[1:]:
+            return out
+        k = self.options.index(module_id)
+        self.options.pop(k)
+        for by in self.returns.values():
+            by.pop(module_id, None)
+        if self.agents and k < self.index:
+            self.index -= 1
+        elif self.agents and k == self.index:
+            if self.index < len(self.options):
+                return out + [(self.agents[0], self.options[self.index])]
+            return out + self._decide()
+        return out
+
     def _decide(self) -> list[tuple[str, str]]:
         agent = self.agents.pop(0)
         tried = {o: np.mean(r) for o, r in self.returns[agent].items() if r}
