@@ -32,6 +32,8 @@ from gymnasium.utils import seeding
 from mpe2._mpe_utils.core import Agent, Landmark
 from pettingzoo import ParallelEnv
 
+from rllib_roma.entity_tokens import EntityTokenSpec
+
 from .physics import VectorizedContactWorld
 from .roster import Roster
 from .schedule import entries_at, parse_schedule
@@ -145,6 +147,14 @@ class TeamParticleEnv(ParallelEnv):
         if self.continuous_actions:
             return spaces.Box(0.0, 1.0, (NUM_ACTIONS,), np.float32)
         return spaces.Discrete(NUM_ACTIONS)
+
+    def entity_token_spec(self) -> EntityTokenSpec:
+        """The entity-token contract RoMA reads (`rllib_roma.entity_tokens`)."""
+        return EntityTokenSpec(
+            num_tokens=self.layout.num_tokens, token_dim=self.layout.token_dim,
+            self_feature=self.layout.fields["is_self"].start,
+            agent_slots=tuple(self.possible_agents),
+            agent_types=dict(self.roster.team_of), capacity=dict(self.roster.capacity))
 
     def team_of(self, agent_id: str) -> str:
         self.roster.check_agent_id(agent_id)

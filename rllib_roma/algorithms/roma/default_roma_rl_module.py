@@ -2,7 +2,8 @@
 
 `roma_module_spec` builds the `MultiRLModuleSpec`: a ``__shared__`` module plus one module
 per agent id (module id == agent id == env slot). The model config every module gets is
-derived from the env (token layout, slots, agent types) and the `RoMAConfig` sizes.
+derived from the env's declared entity tokens (`rllib_roma.entity_tokens`: token layout,
+slots, agent types) and the `RoMAConfig` sizes.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import gymnasium as gym
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
+from rllib_roma.entity_tokens import read_spec
+
 #: Module id of the module that owns every shared layer; never mapped to an agent.
 SHARED_MODULE_ID = "__shared__"
 
@@ -18,14 +21,6 @@ SHARED_MODULE_ID = "__shared__"
 def map_agent_to_own_module(agent_id, episode=None, **kwargs):
     """RoMA's policy mapping: every agent acts with its own module (id == agent id)."""
     return agent_id
-
-
-def agent_type(env, agent_id: str) -> str:
-    """An agent's type (team): the env's ``team_of`` if it has one, else the id's prefix."""
-    base = getattr(env, "par_env", env)
-    if hasattr(base, "team_of"):
-        return base.team_of(agent_id)
-    return agent_id.rsplit("_", 1)[0]
 
 
 def check_entity_token_space(space, agent_id) -> tuple[int, int]:
@@ -57,13 +52,10 @@ def env_model_config(env) -> dict:
     n_actions = {s.n for s in act_spaces.values()}
     if len(n_actions) != 1:
         raise ValueError(f"all agent slots need the same number of actions, got {n_actions}")
-    types = []
-    for a in possible:
-        t = agent_type(env, a)
-        if t not in types:
-            types.append(t)
     if len(possible) > T:
         raise ValueError(f"{len(possible)} agent slots but only {T} tokens per observation")
+    spec = read_spec(env)                     # the env's declared entity-token contract
+    types = spec.types()
     return {
         "token_dim": int(Fdim),
         "num_tokens": int(T),
@@ -71,9 +63,9 @@ def env_model_config(env) -> dict:
         "num_actions": int(n_actions.pop()),
         "slot_index": {a: i for i, a in enumerate(possible)},
         "agent_types": types,
-        "slot_types": [types.index(agent_type(env, a)) for a in possible],
-        # Token feature that flags the observer's own token (rllib_roma.envs.tokens).
-        "is_self_feature": 4,
+        "slot_types": [types.index(spec.agent_types[a]) for a in possible],
+        # Token feature that flags the observer's own token.
+        "is_self_feature": spec.self_feature,
     }
 
 
