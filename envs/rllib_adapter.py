@@ -70,6 +70,16 @@ class RLlibTeamEnv(MultiAgentEnv):
         self.par_env.remove_agent(agent_id, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)
 
+    @property
+    def members(self) -> list[str]:
+        """The roster (who plays from the next reset), as the entity-token contract's
+        optional ``members`` (`rllib_roma.entity_tokens`)."""
+        return self.par_env.members
+
+    @property
+    def max_cycles(self) -> int:
+        return self.par_env.max_cycles
+
     def set_roster(self, members, mid_episode: bool = False) -> None:
         self.par_env.set_roster(members, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)

@@ -23,12 +23,27 @@ class Roster:
         self.teams = tuple(teams)
         self.capacity = self._validate_capacity(capacity)
         self._validate_team_sizes(team_sizes)
-        self.possible_agents = [f"{t}_{k}" for t in self.teams for k in range(self.capacity[t])]
-        self.slot_index = {aid: i for i, aid in enumerate(self.possible_agents)}
-        self.team_of = {f"{t}_{k}": t for t in self.teams for k in range(self.capacity[t])}
+        self._set_slots({f"{t}_{k}": t for t in self.teams for k in range(self.capacity[t])})
         self.members: set[str] = {
             f"{t}_{k}" for t in self.teams for k in range(int(team_sizes.get(t, 0)))
         }
+
+    @classmethod
+    def from_slots(cls, team_of: Mapping[str, str], members) -> Roster:
+        """A roster over explicit slots (an env's declared `EntityTokenSpec`: any ids, in
+        token order, each with its team), ``members`` present now."""
+        roster = cls.__new__(cls)
+        roster.teams = tuple(dict.fromkeys(team_of.values()))
+        roster._set_slots(dict(team_of))
+        roster.capacity = {t: len(s) for t, s in roster.slots_of_team.items()}
+        roster.set_members(members)
+        return roster
+
+    def _set_slots(self, team_of: dict[str, str]) -> None:
+        self.possible_agents = list(team_of)
+        self.slot_index = {aid: i for i, aid in enumerate(self.possible_agents)}
+        self.team_of = team_of
+        self.slots_of_team = {t: [a for a in team_of if team_of[a] == t] for t in self.teams}
 
     # ----------------------------------------------------------------- validation
     def _validate_capacity(self, capacity) -> dict[str, int]:
@@ -128,8 +143,7 @@ class Roster:
         """Lowest slot of ``team`` that is neither a member nor in ``exclude``."""
         self.check_team(team)
         taken = self.members | set(exclude)
-        for k in range(self.capacity[team]):
-            aid = f"{team}_{k}"
+        for aid in self.slots_of_team[team]:
             if aid not in taken:
                 return aid
         n = sum(1 for m in self.members if self.team_of[m] == team)

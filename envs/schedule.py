@@ -37,7 +37,7 @@ def _nonneg_int(value, name: str, entry, minimum: int = 0) -> int:
 
 
 def parse_schedule(schedule, teams: Sequence[str], possible_agents: Sequence[str],
-                   max_cycles: int) -> list[ScheduleEntry]:
+                   max_cycles: int | None) -> list[ScheduleEntry]:
     """Validates every entry up front so a malformed schedule fails at construction."""
     if schedule is None:
         return []
@@ -64,7 +64,7 @@ def parse_schedule(schedule, teams: Sequence[str], possible_agents: Sequence[str
         at_step = entry.get("at_step")
         if at_step is not None:
             at_step = _nonneg_int(at_step, "at_step", entry, minimum=1)
-            if at_step >= max_cycles:
+            if max_cycles is not None and at_step >= max_cycles:
                 raise ValueError(
                     f"schedule entry {dict(entry)!r}: at_step={at_step} is not allowed; "
                     f"episodes last {max_cycles} steps, so it must be in 1..{max_cycles - 1}"

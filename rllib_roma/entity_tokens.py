@@ -14,7 +14,10 @@ Tokens ``0 .. S-1`` stand for the agent slots, in ``agent_slots`` order (the env
                                agent_types={"robot_0": "robot", ...})
 
 ``validate_spec`` checks it against the env's spaces when the algorithm is built; each
-violation is one ``ValueError`` naming the field (docs/custom_envs.md).
+violation is one ``ValueError`` naming the field. For joins and leaves the env also takes a
+roster: ``set_roster(members, mid_episode=False)`` and ``env_config["members"]``
+(optional: a ``members`` attribute and a fixed ``max_cycles``). The whole contract, step by
+step: docs/custom_envs.md.
 """
 
 from __future__ import annotations

@@ -49,6 +49,8 @@ import numpy as np
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 from rllib_roma.algorithms.roma.start_search import MEAN, StartSearch
+from rllib_roma.entity_tokens import read_spec
+from rllib_roma.envs.roster import Roster
 from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
 
 ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
@@ -63,6 +65,15 @@ FEW_SHOT_ACTOR_LOSSES = ("own", "all")
 MIN_NEWCOMER_ROWS = 250
 #: ``dynamic_agents/phase_id`` in results (TensorBoard plots numbers, not the phase name).
 PHASE_IDS = {"train": 0, "few_shot": 1, "fine_tune": 2}
+
+
+def initial_members(env) -> list[str]:
+    """Who plays at the start: the env's ``members`` if it keeps a roster (the bundled
+    envs, ``env_config["members"]`` included), else the agents of its first reset."""
+    if getattr(env, "members", None) is not None:
+        return list(env.members)
+    obs, _ = env.reset(seed=0)
+    return [a for a in env.possible_agents if a in obs]
 
 
 @dataclass
@@ -92,14 +103,20 @@ class DynamicAgents:
     holds no reference to the algorithm."""
 
     def __init__(self, config, probe_env, module_ids, slot_index: dict[str, int]):
+        """``probe_env``: one env as the runners build it; only its declared entity tokens
+        (`rllib_roma.entity_tokens`), its agents at reset and its optional ``max_cycles``
+        are read."""
         self.config = config
-        self.probe_env = probe_env           # the PettingZoo env: roster rules, teams
-        self.roster = copy.deepcopy(self.probe_env.roster)
+        self.probe_env = probe_env
+        spec = read_spec(probe_env)
+        self.roster = Roster.from_slots(spec.agent_types, initial_members(probe_env))
+        self.max_cycles = getattr(probe_env, "max_cycles", None)   # episode length, if fixed
+        self.can_change_roster = callable(getattr(probe_env, "set_roster", None))
         self.modules: list[str] = [m for m in module_ids if m != SHARED_MODULE_ID]
         self.slot_index = dict(slot_index)
         self.schedule: list[ScheduleEntry] = parse_schedule(
-            config.agent_schedule, self.probe_env.TEAMS, self.probe_env.possible_agents,
-            self.probe_env.max_cycles)
+            config.agent_schedule, self.roster.teams, self.roster.possible_agents,
+            self.max_cycles)
         self.next_entry = 0
         self.episodes = 0                 # finished episodes, all env runners
         self.phase = "train"
@@ -154,6 +171,7 @@ class DynamicAgents:
              source: str = "python") -> RosterChange:
         """``count`` agents of ``team`` join (lowest free slots): validated, booked, and
         returned as a change. See the module docstring."""
+        self._check_can_change()
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
             raise ValueError(f"count={count!r} is not allowed; it must be an int >= 1")
         self.roster.check_team(team)
@@ -180,6 +198,13 @@ class DynamicAgents:
             members=self.members, mid_episode=mid_episode, new_agents=new,
             start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
+
+    def _check_can_change(self) -> None:
+        if not self.can_change_roster:
+            raise ValueError(
+                f"env {type(self.probe_env).__name__} has no set_roster(members, "
+                "mid_episode=False) method, so RoMA cannot change its agent set; add one "
+                "(docs/custom_envs.md), or keep the team fixed")
 
     def _start_few_shot(self, new: list[str], reference: list[str]) -> None:
         cfg = self.config
@@ -218,8 +243,8 @@ class DynamicAgents:
         if applies:
             # Episodes running across the switch mix two options: skip the returns of the
             # next iteration, unless every sample() is whole episodes (then none does).
-            self._skip_search_returns = \
-                self.config.get_rollout_fragment_length() % self.probe_env.max_cycles != 0
+            self._skip_search_returns = self.max_cycles is None or \
+                self.config.get_rollout_fragment_length() % self.max_cycles != 0
         event = None
         if self.search.done:
             event = self.event(
@@ -259,6 +284,7 @@ class DynamicAgents:
     def leave(self, agent_ids, *, mid_episode: bool = True,
               source: str = "python") -> RosterChange:
         """The agents leave (at once, or at the next reset); their modules are kept."""
+        self._check_can_change()
         if isinstance(agent_ids, str):
             agent_ids = [agent_ids]
         agent_ids = list(agent_ids)

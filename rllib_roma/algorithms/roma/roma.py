@@ -427,7 +427,7 @@ class RoMA(Algorithm):
                                         seed=self.config.seed)
         self._assembler = EpisodeAssembler()
         self._sampler = CycleSampler(self)
-        self.dynamic_agents = DynamicAgents(self.config, probe.par_env, self.config.policies,
+        self.dynamic_agents = DynamicAgents(self.config, probe, self.config.policies,
                                             mc["slot_index"])
 
     def restore_env_runners(self, env_runner_group) -> list[int]:
