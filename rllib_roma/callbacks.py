@@ -26,9 +26,11 @@ def progress_line(result: dict, members=None) -> str:
     learner = result.get("learners", {}).get(SHARED_MODULE_ID, {})
 
     def num(key):
-        """The loss, or a dash before the first update (replay still filling)."""
+        """The loss, or a dash where this iteration had no such update: before the first
+        (replay still filling) or none in the window (RLlib reports its empty mean as
+        NaN: no policy step, a start search running)."""
         v = learner.get(key)
-        return f"{'—':>8}" if v is None else f"{float(v):8.4f}"
+        return f"{'—':>8}" if v is None or np.isnan(float(v)) else f"{float(v):8.4f}"
 
     dyn = result.get("dynamic_agents") or {}
     phase = {"train": "train", "few_shot": "few-shot", "fine_tune": "fine-tune"}.get(

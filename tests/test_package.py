@@ -79,6 +79,9 @@ def test_progress_line_shows_a_dash_before_the_first_update_and_the_loss_after()
                                                                 "actor_loss": -1.25}}})
     assert "critic loss   0.5000 | actor loss  -1.2500" in after
     assert "env steps      300" in after and "env steps/s   200.0" in after
+    no_policy_step = progress_line({**base, "learners": {"__shared__": {
+        "critic_loss": 0.5, "actor_loss": float("nan")}}})
+    assert "critic loss   0.5000 | actor loss        —" in no_policy_step
 
 
 def test_a_non_editable_install_ships_its_data_and_the_rllib_command(ray_session, tmp_path):
