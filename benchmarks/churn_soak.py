@@ -197,7 +197,9 @@ def soak(args) -> dict:
     rng = np.random.default_rng(args.seed)
     proc = psutil.Process()
     counts = collections.Counter()
-    recent = collections.deque([algo.dynamic_agents.members], maxlen=3)
+    # Two rosters per iteration (after training, after the random change): the last three
+    # iterations, as the replay invariant says (an episode spans at most two).
+    recent = collections.deque([algo.dynamic_agents.members], maxlen=6)
     rows, violations = [], []
     t0 = time.perf_counter()
     try:
@@ -227,7 +229,6 @@ def soak(args) -> dict:
                   flush=True)
             for b in bad:
                 print(f"[soak]   violation: {b}", flush=True)
-            recent.append(dyn.members)
             random_change(algo, rng, args, counts)
             recent.append(algo.dynamic_agents.members)
         events = algo.dynamic_agents.events
