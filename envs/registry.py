@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
+import inspect
+
 from .base import TeamParticleEnv
 from .finding_home import FindingHomeEnv
 from .predator_prey import PredatorPreyEnv
@@ -12,6 +15,32 @@ ENV_CLASSES: dict[str, type[TeamParticleEnv]] = {
 }
 
 
+#: Stock mpe2 scenarios, registered as ``mpe2_<scenario>`` through `EntityTokenWrapper`
+#: (fixed N: the scenario's own arguments, e.g. ``N``, come from ``env_config``).
+MPE2_SCENARIOS = {
+    "mpe2_simple_spread": "mpe2.simple_spread_v4",
+    "mpe2_simple_tag": "mpe2.simple_tag_v4",
+    "mpe2_simple_adversary": "mpe2.simple_adversary_v3",
+}
+
+
+def make_mpe2_env(name: str, **scenario_args):
+    """``EntityTokenWrapper(<mpe2 scenario>.parallel_env(**scenario_args))``, e.g.
+    ``make_mpe2_env("mpe2_simple_spread", N=6)``; a wrong argument is one error naming
+    the allowed ones."""
+    from .mpe2_tokens import EntityTokenWrapper
+
+    if name not in MPE2_SCENARIOS:
+        raise ValueError(f"unknown mpe2 env {name!r}; allowed: {sorted(MPE2_SCENARIOS)}")
+    module = importlib.import_module(MPE2_SCENARIOS[name])
+    allowed = [p for p in inspect.signature(module.raw_env).parameters if p != "render_mode"]
+    bad = sorted(set(scenario_args) - set(allowed) - {"render_mode"})
+    if bad:
+        raise ValueError(f"env_config keys {bad} are not arguments of "
+                         f"{MPE2_SCENARIOS[name]}; allowed: {allowed}")
+    return EntityTokenWrapper(module.parallel_env(**scenario_args))
+
+
 def make_env(name: str, **env_config) -> TeamParticleEnv:
     """The PettingZoo ParallelEnv itself, e.g. ``make_env("finding_home", num_green=3)``."""
     if name not in ENV_CLASSES:
@@ -20,11 +49,13 @@ def make_env(name: str, **env_config) -> TeamParticleEnv:
 
 
 def make_rllib_env(name: str, env_config) -> RLlibTeamEnv:  # noqa: F821
-    from .rllib_adapter import RLlibTeamEnv
+    from .rllib_adapter import RLlibParallelEnv, RLlibTeamEnv
 
     # `env_config` is RLlib's EnvContext (a dict with `worker_index` as an attribute).
-    return RLlibTeamEnv(make_env(name, **dict(env_config or {})),
-                        worker_index=getattr(env_config, "worker_index", None) or 0)
+    worker = getattr(env_config, "worker_index", None) or 0
+    if name in MPE2_SCENARIOS:
+        return RLlibParallelEnv(make_mpe2_env(name, **dict(env_config or {})), worker)
+    return RLlibTeamEnv(make_env(name, **dict(env_config or {})), worker_index=worker)
 
 
 def _creator(name):
@@ -36,8 +67,9 @@ def _creator(name):
 
 
 def register_with_rllib() -> None:
-    """Registers every env with Tune's registry under its name (``"finding_home"``, ...)."""
+    """Registers every env with Tune's registry under its name (``"finding_home"``, ...,
+    ``"mpe2_simple_spread"``, ...)."""
     from ray.tune.registry import register_env
 
-    for name in ENV_CLASSES:
+    for name in [*ENV_CLASSES, *MPE2_SCENARIOS]:
         register_env(name, _creator(name))

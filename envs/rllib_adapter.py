@@ -1,4 +1,5 @@
-"""RLlib `MultiAgentEnv` over one of our PettingZoo ParallelEnvs.
+"""RLlib `MultiAgentEnv`s over PettingZoo ParallelEnvs: `RLlibParallelEnv` for any (e.g.
+an `EntityTokenWrapper` around mpe2), `RLlibTeamEnv` for ours (roster changes too).
 
 Why our own and not `ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv`: that
 wrapper builds its agent ids from a `set` (order not deterministic across processes) and
@@ -20,17 +21,20 @@ from .base import TeamParticleEnv
 _instance_counter = itertools.count()
 
 
-class RLlibTeamEnv(MultiAgentEnv):
-    def __init__(self, par_env: TeamParticleEnv, worker_index: int = 0):
+class RLlibParallelEnv(MultiAgentEnv):
+    """Any PettingZoo ParallelEnv, its ``possible_agents`` order kept; an env that declares
+    entity tokens (`entity_token_spec`, found through ``par_env``) trains with RoMA."""
+
+    def __init__(self, par_env, worker_index: int = 0):
         super().__init__()
         self.par_env = par_env
         self._seed_salt = (int(worker_index), next(_instance_counter))
         self.possible_agents = list(par_env.possible_agents)
-        self.agents = list(par_env.agents)
+        self.agents = list(getattr(par_env, "agents", None) or [])   # mpe2: only after reset
         self.observation_spaces = {a: par_env.observation_space(a) for a in self.possible_agents}
         self.action_spaces = {a: par_env.action_space(a) for a in self.possible_agents}
-        self.render_mode = par_env.render_mode
-        self.metadata = dict(par_env.metadata)
+        self.render_mode = getattr(par_env, "render_mode", None)
+        self.metadata = dict(getattr(par_env, "metadata", {}) or {})
 
     def _derive_seed(self, seed):
         """Distinct, reproducible streams for each sub-env and env runner.
@@ -59,6 +63,24 @@ class RLlibTeamEnv(MultiAgentEnv):
         truncateds["__all__"] = over and truncated_any
         return obs, rewards, terminateds, truncateds, infos
 
+    @property
+    def max_cycles(self) -> int | None:
+        """The fixed episode length, if the env has one (the contract's optional part)."""
+        return getattr(self.par_env, "max_cycles", None)
+
+    def render(self):
+        return self.par_env.render()
+
+    def close(self):
+        self.par_env.close()
+
+
+class RLlibTeamEnv(RLlibParallelEnv):
+    """One of our `TeamParticleEnv`s: also forwards its roster (``members``,
+    ``set_roster``, ``add_agent``/``remove_agent``) and its resume state."""
+
+    par_env: TeamParticleEnv
+
     # Roster changes, forwarded (e.g. from `env_runner.env.envs[i].unwrapped.add_agent`).
     def add_agent(self, team: str, mid_episode: bool = False,
                   agent_id: str | None = None) -> str:
@@ -76,10 +98,6 @@ class RLlibTeamEnv(MultiAgentEnv):
         optional ``members`` (`rllib_roma.entity_tokens`)."""
         return self.par_env.members
 
-    @property
-    def max_cycles(self) -> int:
-        return self.par_env.max_cycles
-
     def set_roster(self, members, mid_episode: bool = False) -> None:
         self.par_env.set_roster(members, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)
@@ -89,9 +107,3 @@ class RLlibTeamEnv(MultiAgentEnv):
 
     def resume_from(self, state: dict) -> None:
         self.par_env.resume_from(state)
-
-    def render(self):
-        return self.par_env.render()
-
-    def close(self):
-        self.par_env.close()

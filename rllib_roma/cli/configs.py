@@ -79,10 +79,11 @@ def check_env(env) -> None:
             return
         except (ImportError, AttributeError, ValueError):
             pass
-    from rllib_roma.envs.registry import ENV_CLASSES
+    from rllib_roma.envs.registry import ENV_CLASSES, MPE2_SCENARIOS
 
-    raise CLIError(f"unknown env {env!r}{_close(env, [*ENV_CLASSES, *gym.envs.registry])}; "
-                   f"allowed: {', '.join(sorted(ENV_CLASSES))}, a gymnasium id (e.g. "
+    ours = [*ENV_CLASSES, *MPE2_SCENARIOS]
+    raise CLIError(f"unknown env {env!r}{_close(env, [*ours, *gym.envs.registry])}; "
+                   f"allowed: {', '.join(sorted(ours))}, a gymnasium id (e.g. "
                    "CartPole-v1), or a 'module.Class' path")
 
 
