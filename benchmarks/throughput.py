@@ -153,7 +153,7 @@ def learner_costs(algo, repeats):
         loss = c["loss"]
         if actor:
             loss = loss + lrn._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
-                                          c["valid"], c["onehot"], c["u"].detach(), c["tab"])
+                                          c["valid"], c["action_vecs"], c["u"].detach(), c["tab"])
         optim.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip or float("inf"))
@@ -168,7 +168,7 @@ def learner_costs(algo, repeats):
     with FlopCounterMode(display=False) as flops:
         c = lrn._critic_pass(tensors)
         loss = c["loss"] + lrn._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
-                                           c["valid"], c["onehot"], c["u"].detach(),
+                                           c["valid"], c["action_vecs"], c["u"].detach(),
                                            c["tab"])
         torch.autograd.grad(loss, params, allow_unused=True)
     out = {"update_gflop": flops.get_total_flops() / 1e9}

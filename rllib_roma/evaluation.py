@@ -28,13 +28,33 @@ from rllib_roma.envs.policies import add_team_rewards, scripted_actions
 CONTROLLERS = ("module", "random", "scripted")
 
 
+def env_action(module, action):
+    """A module's action as the env takes it: the int (Discrete), or the Box action with
+    [-1, 1] mapped onto the space's bounds (what RLlib's `NormalizeAndClipActions` does on
+    the env runners)."""
+    cfg = module.shared.model_config
+    if not cfg.get("continuous", False):
+        return int(action)
+    low, high = np.asarray(cfg["action_low"]), np.asarray(cfg["action_high"])
+    a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+    return (low + (a + 1.0) * (high - low) / 2.0).astype(np.float32)
+
+
+def random_action(space, rng: np.random.Generator):
+    """A uniform action of ``space`` (Discrete or Box) from ``rng``."""
+    if hasattr(space, "n"):
+        return int(rng.integers(space.n))
+    return rng.uniform(space.low, space.high).astype(np.float32)
+
+
 def greedy_actions(module, obs: dict) -> dict:
-    """Argmax actions of every agent in ``obs`` through the RoMA MultiRLModule."""
+    """Greedy actions (argmax, or the deterministic μ for Box actions) of every agent in
+    ``obs`` through the RoMA MultiRLModule, as the env takes them."""
     batch = {aid: {Columns.OBS: {k: torch.as_tensor(v[None]) for k, v in o.items()}}
              for aid, o in obs.items() if aid in module}
     with torch.no_grad():
         out = module.forward_inference(batch)
-    return {aid: int(o[Columns.ACTIONS][0]) for aid, o in out.items()}
+    return {aid: env_action(module, o[Columns.ACTIONS][0]) for aid, o in out.items()}
 
 
 def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: int,
@@ -75,7 +95,7 @@ def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: 
                                 if kind.get(a) == "scripted"})
             for a in kind:
                 if kind[a] == "random":
-                    actions[a] = int(rngs[i].integers(env.action_space(a).n))
+                    actions[a] = random_action(env.action_space(a), rngs[i])
             obs[i], rewards, _, _, infos = env.step(actions)
             touches[i] += add_team_rewards(env, rewards, infos, ret[i])
     return {"team_return": {t: [r[t] for r in ret] for t in teams}, "touches": touches}
@@ -100,7 +120,7 @@ def _batched_greedy_actions(module, obs_by_env: dict) -> dict:
     for aid, items in rows.items():
         acts = out[aid][Columns.ACTIONS]
         for (i, _), a in zip(items, acts, strict=True):
-            actions.setdefault(i, {})[aid] = int(a)
+            actions.setdefault(i, {})[aid] = env_action(module, a)
     return actions
 
 

@@ -45,7 +45,7 @@ def reference_actor_loss(learner, c, acting):
     """MADDPG's actor loss the direct way: A replicas of every row; the ``acting``
     agents' terms count."""
     m, cfg = learner.module, learner.config
-    slot, valid, onehot, tok, msk = c["slot"], c["valid"], c["onehot"], c["tok"], c["msk"]
+    slot, valid, onehot, tok, msk = c["slot"], c["valid"], c["action_vecs"], c["tok"], c["msk"]
     token_slot = c["token_slot"]
     B, A = slot.shape
     tab = {k: (v.detach() if isinstance(v, torch.Tensor) else v) for k, v in c["tab"].items()}
@@ -86,7 +86,7 @@ def test_actor_loss_and_gradients_equal_the_replica_reference(learner_and_batch,
     try:
         torch.manual_seed(123)
         fast = learner._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
-                                   c["valid"], c["onehot"], c["u"].detach(), c["tab"])
+                                   c["valid"], c["action_vecs"], c["u"].detach(), c["tab"])
     finally:
         learner._few_shot_slots = None
     fast_grads = policy_grads(learner, fast)
@@ -146,6 +146,6 @@ def test_critic_inputs_ignore_token_columns_nobody_sees(learner_and_batch):
     msk = torch.cat([c["msk"], torch.zeros(B, A, 3, dtype=torch.bool)], dim=2)
     token_slot = torch.cat([c["token_slot"], torch.full((B, 3), -1)], dim=1)
     u, _ = m.critic_inputs(c["tok"], c["msk"], c["token_slot"], c["slot"], c["valid"],
-                           c["onehot"])
-    u_padded, _ = m.critic_inputs(tok, msk, token_slot, c["slot"], c["valid"], c["onehot"])
+                           c["action_vecs"])
+    u_padded, _ = m.critic_inputs(tok, msk, token_slot, c["slot"], c["valid"], c["action_vecs"])
     np.testing.assert_allclose(u_padded.detach(), u.detach(), atol=1e-6)

@@ -173,12 +173,6 @@ def test_observation_space_that_is_not_entity_tokens():
         RoMAConfig().environment(FlatEnv).training(**TINY).validate()
 
 
-def test_continuous_actions_are_refused_clearly():
-    cfg = RoMAConfig().environment("finding_home", env_config={"continuous_actions": True})
-    with pytest.raises(ValueError, match="supports Discrete actions"):
-        cfg.training(**TINY).validate()
-
-
 def test_mixed_predator_prey_trains_with_two_agent_types(ray_session):
     config = (RoMAConfig()
               .environment("predator_prey", env_config={"num_predators": 3, "num_prey": 1})

@@ -75,6 +75,10 @@ class MAACConfig(RoMAConfig):
                     name == "reward_scale" and v == 0):
                 raise ValueError(f"{name}={v!r} is not allowed; it must be a number "
                                  f"{'> 0' if name == 'reward_scale' else '>= 0'}")
+        if self.roma_model_config()["continuous"]:
+            raise ValueError("MAAC is a soft actor-critic over Discrete actions (Iqbal & "
+                             "Sha 2019); this env has Box actions: use RoMA or "
+                             "MATD3Attention, or the env's discrete actions")
         super().validate()
 
     def module_classes(self):

@@ -9,6 +9,7 @@ slots, agent types) and the `RoMAConfig` sizes.
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -36,6 +37,39 @@ def check_entity_token_space(space, agent_id) -> tuple[int, int]:
     return space["tokens"].shape
 
 
+def check_action_spaces(spaces: dict) -> tuple[bool, int]:
+    """(continuous, action width) of the slots' action spaces, or one clear error: all
+    ``Discrete(n)`` with one n, or all 1-D ``Box`` of one shape with finite bounds."""
+    kinds = {a: "Discrete" if isinstance(s, gym.spaces.Discrete) else
+             "Box" if isinstance(s, gym.spaces.Box) else type(s).__name__
+             for a, s in spaces.items()}
+    other = [a for a, k in kinds.items() if k not in ("Discrete", "Box")]
+    if other:
+        raise ValueError(f"action space of {other[0]!r} is {spaces[other[0]]}; RoMA supports "
+                         "Discrete(n) and 1-D Box action spaces")
+    if len(set(kinds.values())) > 1:
+        by_kind = {k: [a for a in kinds if kinds[a] == k] for k in ("Discrete", "Box")}
+        raise ValueError(f"mixed action spaces: {by_kind['Discrete']} are Discrete, "
+                         f"{by_kind['Box']} are Box; RoMA's agents share their candidate "
+                         "blocks, so every slot needs the same kind of action space")
+    if kinds and next(iter(kinds.values())) == "Discrete":
+        n_actions = {s.n for s in spaces.values()}
+        if len(n_actions) != 1:
+            raise ValueError(f"all agent slots need the same number of actions, got "
+                             f"{sorted(n_actions)}")
+        return False, int(n_actions.pop())
+    shapes = {a: tuple(s.shape) for a, s in spaces.items()}
+    if len(set(shapes.values())) != 1 or len(next(iter(shapes.values()))) != 1:
+        raise ValueError(f"Box action spaces must be 1-D and of one shape for every slot; "
+                         f"got {shapes}")
+    unbounded = [a for a, s in spaces.items()
+                 if not (np.isfinite(s.low).all() and np.isfinite(s.high).all())]
+    if unbounded:
+        raise ValueError(f"action space of {unbounded[0]!r} is {spaces[unbounded[0]]}; a Box "
+                         "needs finite bounds (RoMA's tanh policy is mapped onto them)")
+    return True, int(next(iter(shapes.values()))[0])
+
+
 def env_model_config(env) -> dict:
     """What the networks must know of the env: token layout, slots, types, actions."""
     possible = list(env.possible_agents)
@@ -43,24 +77,22 @@ def env_model_config(env) -> dict:
     if len(shapes) != 1:
         raise ValueError(f"all agent slots need the same token shape, got {sorted(shapes)}")
     (T, Fdim), = shapes
-    act_spaces = {a: env.action_spaces[a] for a in possible}
-    bad = [a for a, s in act_spaces.items() if not isinstance(s, gym.spaces.Discrete)]
-    if bad:
-        raise ValueError(
-            f"action space of {bad[0]!r} is {act_spaces[bad[0]]}; RoMA's MATD3 learner here "
-            "supports Discrete actions (create the env with continuous_actions=False)")
-    n_actions = {s.n for s in act_spaces.values()}
-    if len(n_actions) != 1:
-        raise ValueError(f"all agent slots need the same number of actions, got {n_actions}")
+    continuous, width = check_action_spaces({a: env.action_spaces[a] for a in possible})
     if len(possible) > T:
         raise ValueError(f"{len(possible)} agent slots but only {T} tokens per observation")
     spec = read_spec(env)                     # the env's declared entity-token contract
     types = spec.types()
+    box = env.action_spaces[possible[0]]
+    bounds = {"action_low": box.low.tolist(), "action_high": box.high.tolist()} \
+        if continuous else {}
     return {
         "token_dim": int(Fdim),
         "num_tokens": int(T),
         "num_agent_slots": len(possible),
-        "num_actions": int(n_actions.pop()),
+        # Discrete(n): n (one-hot width); Box(D,): D (the policy acts in [-1, 1]^D).
+        "num_actions": width,
+        "continuous": continuous,
+        **bounds,                     # Box: where [-1, 1] maps to (outside RLlib's runners)
         "slot_index": {a: i for i, a in enumerate(possible)},
         "agent_types": types,
         "slot_types": [types.index(spec.agent_types[a]) for a in possible],

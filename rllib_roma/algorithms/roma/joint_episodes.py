@@ -100,7 +100,7 @@ def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> l
             last = k == n - 1
             per_step[env_steps[k]].append((
                 slot_index[aid], tokens[k], mask[k], tokens[k + 1], mask[k + 1],
-                int(acts[k]), rewards[k], last and terminal, not (last and terminal)))
+                acts[k], rewards[k], last and terminal, not (last and terminal)))
     rows = []
     for t in sorted(per_step):
         cols = sorted(per_step[t], key=lambda c: c[0])
@@ -110,7 +110,7 @@ def episode_to_rows(episode: MultiAgentEpisode, slot_index: dict[str, int]) -> l
             "obs_mask": np.stack([c[2] for c in cols]),
             "next_tokens": np.stack([c[3] for c in cols]),
             "next_mask": np.stack([c[4] for c in cols]),
-            "actions": np.array([c[5] for c in cols], np.int64),
+            "actions": np.stack([c[5] for c in cols]),     # (n,) ints or (n, D) floats
             "rewards": np.array([c[6] for c in cols], np.float32),
             "terminated": np.array([c[7] for c in cols], bool),
             "next_present": np.array([c[8] for c in cols], bool),

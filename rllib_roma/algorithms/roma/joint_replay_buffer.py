@@ -13,7 +13,7 @@ Row layout (A = most agents ever present in one step, T = token columns in use):
     obs_tokens   (A, T, F)  its observation, restricted to the token columns in use
     obs_mask     (A, T)     presence mask of those tokens
     next_tokens / next_mask  the same after the step
-    actions      (A,)       int actions
+    actions      (A,)       int actions (Discrete), or (A, D) float actions in [-1, 1] (Box)
     rewards      (A,)
     terminated   (A,)       no bootstrap (the agent left; a dropout counts as leaving)
     next_present (A,)       still present after the step (bootstrap from next obs)
@@ -33,14 +33,19 @@ import numpy as np
 
 
 class JointReplayBuffer:
+    #: Per-token arrays: their third axis is the token columns (widened on a new slot).
+    TOKEN_KEYS = ("obs_tokens", "obs_mask", "next_tokens", "next_mask")
+
     def __init__(self, capacity: int, num_agent_slots: int, num_tokens: int, token_dim: int,
-                 seed: int | None = None):
+                 seed: int | None = None, action_dim: int | None = None):
+        """``action_dim``: None for Discrete actions (one int each), D for Box actions."""
         if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f"replay capacity is {capacity!r}; it must be an int >= 1")
         self.capacity = capacity
         self.num_agent_slots = num_agent_slots
         self.num_tokens = num_tokens
         self.token_dim = token_dim
+        self.action_shape = () if action_dim is None else (int(action_dim),)
         self.rng = np.random.default_rng(seed)
         # Token columns in use, as global token indices (slots first, then landmarks).
         self.token_cols = np.arange(num_agent_slots, num_tokens)       # landmarks always
@@ -62,7 +67,8 @@ class JointReplayBuffer:
             "obs_mask": np.zeros((rows, width, cols), bool),
             "next_tokens": np.zeros((rows, width, cols, F), np.float32),
             "next_mask": np.zeros((rows, width, cols), bool),
-            "actions": np.zeros((rows, width), np.int64),
+            "actions": np.zeros((rows, width, *self.action_shape),
+                                np.float32 if self.action_shape else np.int64),
             "rewards": np.zeros((rows, width), np.float32),
             "terminated": np.zeros((rows, width), bool),
             "next_present": np.zeros((rows, width), bool),
@@ -80,7 +86,7 @@ class JointReplayBuffer:
             old_pos = np.searchsorted(token_cols, self.token_cols)    # old cols inside new
             for key, arr in self._data.items():
                 dst = new[key]
-                if arr.ndim >= 3:          # (rows, A, cols[, F])
+                if key in self.TOKEN_KEYS:          # (rows, A, cols[, F])
                     dst[:rows, : self.width][:, :, old_pos] = arr
                 else:
                     dst[:rows, : self.width] = arr
@@ -111,7 +117,7 @@ class JointReplayBuffer:
             for key in ("actions", "rewards", "terminated", "next_present"):
                 d[key][i] = 0
                 d[key][i, :n] = r[key]
-            for key in ("obs_tokens", "obs_mask", "next_tokens", "next_mask"):
+            for key in self.TOKEN_KEYS:
                 d[key][i] = 0
                 d[key][i, :n] = r[key][:, cols]
             self._next = (i + 1) % self.capacity
@@ -184,6 +190,11 @@ class JointReplayBuffer:
             data = {k[len("data_"):]: z[k] for k in z.files if k.startswith("data_")}
             token_cols = z["token_cols"]
             rng_state = json.loads(bytes(z["rng"]).decode())
+        if "actions" in data and data["actions"].shape[2:] != self.action_shape:
+            raise ValueError(
+                f"the checkpoint's replay has actions of shape {data['actions'].shape[2:]} "
+                f"per agent; this algorithm's env has {self.action_shape} (() = Discrete): "
+                "restore it on the env it was trained on")
         self.token_cols, self.width = token_cols, width
         self._data = {}
         if data:

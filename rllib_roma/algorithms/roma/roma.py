@@ -92,6 +92,10 @@ ROMA_DEFAULTS = dict(
     # Exploration: ε-greedy around samples of the policy, ε decays linearly.
     exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
     exploration_timesteps=50_000,
+    # Box actions (TD3 proper): a deterministic tanh policy, Gaussian exploration noise
+    # (std, in the [-1, 1] action units; the ε above still draws uniform actions), and
+    # target-policy smoothing with clipped noise. Discrete actions ignore these.
+    exploration_noise=0.1, target_noise=0.2, target_noise_clip=0.5,
     # Checkpoints also hold the replay buffer (compressed; its size is in each result as
     # `checkpoint_replay_mb`): a restored run learns from its first iteration.
     checkpoint_replay=False,
@@ -233,7 +237,7 @@ class RoMAConfig(AlgorithmConfig):
             "hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
             "value_feature_dim", "block_hidden_dim", "use_id_embedding", "ensemble_heads",
             "token_encoder_dtype", "exploration_initial_epsilon", "exploration_final_epsilon",
-            "exploration_timesteps")})
+            "exploration_timesteps", "exploration_noise")})
         mc["num_blocks"] = num_blocks
         mc["per_agent_encoders"] = self.per_agent_encoders
         return mc
@@ -294,7 +298,14 @@ class RoMAConfig(AlgorithmConfig):
         self._validate_roma()
         self._validate_dynamic_agents()
         probe = self.make_probe_env()
-        self.roma_model_config(probe)            # env spaces: entity tokens, Discrete actions
+        mc = self.roma_model_config(probe)       # env spaces: entity tokens, actions
+        if mc["continuous"] and not self.normalize_actions:
+            # The policy acts in [-1, 1]; RLlib's NormalizeAndClipActions connector maps
+            # that onto the Box (`connectors/module_to_env/normalize_and_clip_actions.py`).
+            raise ValueError(
+                "normalize_actions=False is not allowed with Box actions: RoMA's tanh "
+                "policy acts in [-1, 1] and RLlib maps that onto the action space's bounds "
+                "only with .environment(normalize_actions=True) (the default)")
         if not self.is_multi_agent:
             agents = self.initial_agent_ids(probe)
             self.multi_agent(policies=set(agents) | {SHARED_MODULE_ID},
@@ -357,6 +368,11 @@ class RoMAConfig(AlgorithmConfig):
             positive_int(name)
         if self.num_blocks is not None:
             positive_int("num_blocks")
+        for name in ("exploration_noise", "target_noise", "target_noise_clip"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be a number >= 0 "
+                                 "(Box actions, in [-1, 1] action units)")
         for name, lo, hi in (("tau", 0.0, 1.0), ("exploration_initial_epsilon", 0.0, 1.0),
                              ("exploration_final_epsilon", 0.0, 1.0), ("gamma", 0.0, 1.0)):
             v = getattr(self, name)
@@ -424,7 +440,9 @@ class RoMA(Algorithm):
         self.roma_model_config = mc
         self.replay = JointReplayBuffer(self.config.replay_capacity, mc["num_agent_slots"],
                                         mc["num_tokens"], mc["token_dim"],
-                                        seed=self.config.seed)
+                                        seed=self.config.seed,
+                                        action_dim=mc["num_actions"] if mc["continuous"]
+                                        else None)
         self._assembler = EpisodeAssembler()
         self._sampler = CycleSampler(self)
         self.dynamic_agents = DynamicAgents(self.config, probe, self.config.policies,

@@ -42,6 +42,7 @@ from rllib_roma.algorithms.roma.torch.roma_networks import (
     PolicyNet,
     TokenEncoder,
     TokenFeatures,
+    mix_actions,
     mix_policy,
     mix_values,
     per_slot,
@@ -287,7 +288,8 @@ class RoMAMultiRLModule(MultiRLModule):
     # ------------------------------------------------------------------ policy
     def policy_logits(self, tokens, mask, self_slot, token_slot=None, target=False,
                       with_raw=False):
-        """Action logits for N observers at once (log-probabilities of the mixture).
+        """Discrete actions: logits (log-probabilities of the mixture) for N observers at
+        once, (N, A).
 
         With ``with_raw=True`` also returns the candidate blocks' raw (pre-softmax)
         outputs, (N, K, A): the actor's regularizer acts on those, not on log-probs.
@@ -296,6 +298,24 @@ class RoMAMultiRLModule(MultiRLModule):
         token_slot (T,) slot of each token column (-1 landmark; default: column j is slot
         j for j < S). Token columns no observer can see are dropped before attention.
         """
+        raw, weights = self._policy_blocks(tokens, mask, self_slot, token_slot, target)
+        logits = mix_policy(raw, weights) if weights is not None else \
+            F.log_softmax(raw.squeeze(1), dim=-1)
+        return (logits, raw) if with_raw else logits
+
+    def policy_actions(self, tokens, mask, self_slot, token_slot=None, target=False,
+                       with_raw=False):
+        """Box actions: the deterministic actions μ in [-1, 1]^D for N observers, (N, D)
+        (RLlib maps them onto the Box, `normalize_actions`). Arguments and ``with_raw`` as
+        in `policy_logits` (raw: the blocks' pre-tanh outputs)."""
+        raw, weights = self._policy_blocks(tokens, mask, self_slot, token_slot, target)
+        actions = mix_actions(raw, weights) if weights is not None else \
+            torch.tanh(raw.squeeze(1))
+        return (actions, raw) if with_raw else actions
+
+    def _policy_blocks(self, tokens, mask, self_slot, token_slot, target):
+        """The policy network up to the mixture: raw block outputs (N, K, A) and the
+        selector weights β (N, K) (None with per-agent heads: K = 1, the agent's own)."""
         S = self.cfg["num_agent_slots"]
         if token_slot is None:
             cols = torch.arange(tokens.shape[1], device=tokens.device)
@@ -316,14 +336,10 @@ class RoMAMultiRLModule(MultiRLModule):
         z = net.encoder(tokens, mask, token_emb, self_index,
                         features=_observer_features(tab["features"], self_slot))
         if self.cfg["ensemble_heads"]:
-            weights = F.softmax(tab["selector"][self_slot], dim=-1)
-            raw = net.blocks(z)                                            # (N, K, A)
-            logits = mix_policy(raw, weights)
-        else:
-            all_heads = CandidateBlocks.apply_weights(tab["heads"], z)     # (N, M, A)
-            raw = all_heads[torch.arange(len(z)), tab["head_rows"][self_slot]].unsqueeze(1)
-            logits = F.log_softmax(raw.squeeze(1), dim=-1)
-        return (logits, raw) if with_raw else logits
+            return net.blocks(z), F.softmax(tab["selector"][self_slot], dim=-1)
+        all_heads = CandidateBlocks.apply_weights(tab["heads"], z)         # (N, M, A)
+        own = all_heads[torch.arange(len(z)), tab["head_rows"][self_slot]].unsqueeze(1)
+        return own, None
 
     # ------------------------------------------------------------------ critics
     def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, actions_onehot,
@@ -406,19 +422,37 @@ class RoMAMultiRLModule(MultiRLModule):
         mask = torch.cat([o["mask"] for o in obs]) > 0.5
         self_slot = torch.cat([torch.full((n,), self.slot_of(m), dtype=torch.long)
                                for m, n in zip(mids, sizes, strict=True)]).to(tokens.device)
-        logits = self.policy_logits(tokens, mask, self_slot)
-        if explore:
-            eps = exploration_epsilon(self.cfg, t or 0)
-            sampled = torch.distributions.Categorical(logits=logits).sample()
-            uniform = torch.randint_like(sampled, logits.shape[-1])
-            actions = torch.where(torch.rand(len(sampled), device=logits.device) < eps,
-                                  uniform, sampled)
+        if self.cfg.get("continuous", False):
+            actions = self.policy_actions(tokens, mask, self_slot)
+            extra = {}
+            if explore:
+                actions = self._explore_box(actions, t)
         else:
-            actions = logits.argmax(dim=-1)
+            logits = self.policy_logits(tokens, mask, self_slot)
+            extra = {Columns.ACTION_DIST_INPUTS: logits.split(sizes)}
+            actions = self._explore_discrete(logits, t) if explore else logits.argmax(dim=-1)
         out = {}
-        for m, a, lg in zip(mids, actions.split(sizes), logits.split(sizes), strict=True):
-            out[m] = {Columns.ACTIONS: a, Columns.ACTION_DIST_INPUTS: lg}
+        for i, (m, a) in enumerate(zip(mids, actions.split(sizes), strict=True)):
+            out[m] = {Columns.ACTIONS: a, **{k: v[i] for k, v in extra.items()}}
         return out
+
+    def _explore_discrete(self, logits, t):
+        """ε-greedy around samples of the policy: with probability ε a uniform action."""
+        eps = exploration_epsilon(self.cfg, t or 0)
+        sampled = torch.distributions.Categorical(logits=logits).sample()
+        uniform = torch.randint_like(sampled, logits.shape[-1])
+        return torch.where(torch.rand(len(sampled), device=logits.device) < eps,
+                           uniform, sampled)
+
+    def _explore_box(self, actions, t):
+        """TD3's Gaussian noise on μ (clipped to [-1, 1]); with probability ε (the same
+        schedule as Discrete actions) a uniform action instead."""
+        eps = exploration_epsilon(self.cfg, t or 0)
+        noisy = (actions + self.cfg["exploration_noise"] * torch.randn_like(actions)
+                 ).clamp(-1.0, 1.0)
+        uniform = torch.rand_like(actions) * 2 - 1
+        pick = torch.rand(len(actions), 1, device=actions.device) < eps
+        return torch.where(pick, uniform, noisy)
 
     def _forward_inference(self, batch, **kwargs):
         return self._act(batch, explore=False, t=None)

@@ -13,11 +13,13 @@ Policy network of agent i (paper Fig. 2b)::
       │  mixed by β_i = softmax(ζ_i)  (ζ_i: agent i's K selector logits), eq. 2
       ▼
     log π_i = log Σ_k β_i^k softmax(π(z_i; θ^k))            → action logits of agent i
+    (Box actions: μ_i = Σ_k β_i^k tanh(π(z_i; θ^k)) ∈ [-1, 1]^D, deterministic, TD3)
 
 Value network, one pass for all agents (paper Fig. 2a; twin heads for TD3)::
 
     for each present agent j:  (O_j, a_j)
-      │  one-hot a_j appended to every token of O_j (the extractor sees (O_j, a_j) jointly)
+      │  a_j (one-hot, or the Box action) appended to every token of O_j (the extractor
+      │  sees (O_j, a_j) jointly)
       │  a token encoder like the policy's (own weights, shared by both twins) → u_j (h)
       │  ⊕ one-hot a_j ⊕ critic ID embedding e^Q_j → Linear → x_j (h), ReLU   [per twin]
       ▼
@@ -215,6 +217,12 @@ def mix_policy(block_logits, block_weights):
     """
     log_w = torch.log(block_weights.clamp_min(1e-12)).unsqueeze(-1)
     return torch.logsumexp(log_w + F.log_softmax(block_logits, dim=-1), dim=1)
+
+
+def mix_actions(block_outputs, block_weights):
+    """Σ_k β^k tanh(μ^k): the mixture of K deterministic candidate policies (Box actions),
+    each in [-1, 1], so the mixture is too. (N, K, D), (N, K) → (N, D)."""
+    return (torch.tanh(block_outputs) * block_weights.unsqueeze(-1)).sum(dim=1)
 
 
 def mix_values(block_values, block_weights):

@@ -2,14 +2,17 @@
 
 Per update (one batch of joint rows, every present agent side by side):
 
-* critics: y_i = r_i + γ · min_{twin} Q'_i(O', a'), with a'_j a hard Gumbel-softmax sample of
-  agent j's *target* policy (target policy smoothing for discrete actions), no bootstrap for
-  agents that left; loss Σ_twin mean_i (Q_i(O, a) − y_i)²;
+* critics: y_i = r_i + γ · min_{twin} Q'_i(O', a'), no bootstrap for agents that left; loss
+  Σ_twin mean_i (Q_i(O, a) − y_i)². a'_j: target policy smoothing — for Discrete actions a
+  hard Gumbel-softmax sample of agent j's *target* policy, for Box actions (TD3 proper)
+  clip(μ'_j(O'_j) + clip(N(0, σ'), −c, c), −1, 1) (``target_noise``, ``target_noise_clip``);
 * every ``policy_delay``-th update also the policies: for each agent i, its action is
-  replaced by a straight-through Gumbel-softmax sample of its policy, all other agents keep
-  the replayed actions (MADDPG's per-agent gradient), loss −mean_i Q1_i + reg · mean(raw²)
-  (raw: the candidate blocks' pre-softmax outputs);
-  then Polyak-averaged targets (τ).
+  replaced by its policy's — a straight-through Gumbel-softmax sample (Discrete) or μ_i
+  itself (Box) — all other agents keep the replayed actions (MADDPG's per-agent
+  gradient), loss −mean_i Q1_i + reg · mean(raw²) (raw: the candidate blocks' outputs
+  before softmax / tanh); then Polyak-averaged targets (τ).
+
+Critic inputs carry an action as a vector: one-hot (Discrete) or the action in [-1, 1]^D.
 
 Few-shot (paper V): `set_trainable_agents(ids)` sets ``requires_grad`` so that only those
 agents' own parameters (ID embeddings, selectors) train; the shared layers and every other
@@ -156,13 +159,13 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         valid = slot >= 0
         tok, msk = b["obs_tokens"].float(), b["obs_mask"].bool()
         token_slot = b["token_slot"].long()
-        onehot = F.one_hot(b["actions"].long().clamp_min(0), m.cfg["num_actions"]).float()
+        action_vecs = self.action_vectors(b["actions"])
         y = self.td_targets(b, slot)
-        u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid, onehot)
-        qs = [self._q(twin, u, tab, slot, valid, onehot) for twin in range(2)]
+        u, tab = m.critic_inputs(tok, msk, token_slot, slot, valid, action_vecs)
+        qs = [self._q(twin, u, tab, slot, valid, action_vecs) for twin in range(2)]
         loss = sum(((q - y)[valid] ** 2).mean() for q in qs)
         return {"slot": slot, "valid": valid, "tok": tok, "msk": msk,
-                "token_slot": token_slot, "onehot": onehot, "y": y, "u": u, "tab": tab,
+                "token_slot": token_slot, "action_vecs": action_vecs, "y": y, "u": u, "tab": tab,
                 "qs": qs, "loss": loss}
 
     @override(Learner)
@@ -178,7 +181,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         actor_loss = None
         if self._actor_step:
             actor_loss = self._actor_loss(c["tok"], c["msk"], c["token_slot"], c["slot"],
-                                          valid, c["onehot"], c["u"].detach(), c["tab"])
+                                          valid, c["action_vecs"], c["u"].detach(), c["tab"])
 
         self._loss_parts = {"critic": critic_loss, "policy": actor_loss}
         self.metrics.log_value((SHARED_MODULE_ID, CRITIC_LOSS_KEY), critic_loss.detach(),
@@ -192,10 +195,28 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         total = critic_loss + (actor_loss if actor_loss is not None else 0.0)
         return {SHARED_MODULE_ID: total}
 
+    def action_vectors(self, actions):
+        """Replayed actions as critic inputs, (B, A, width): one-hot (Discrete; an empty
+        column's -1 reads as action 0, masked later) or the Box actions themselves."""
+        if self.module.cfg.get("continuous", False):
+            return actions.float()
+        return F.one_hot(actions.long().clamp_min(0), self.module.cfg["num_actions"]).float()
+
+    def smoothed_target_actions(self, tokens, mask, slot, token_slot):
+        """a' of TD3's target policy smoothing, one row per observer (see the top)."""
+        m, cfg = self.module, self.config
+        if m.cfg.get("continuous", False):
+            mu = m.policy_actions(tokens, mask, slot, token_slot=token_slot, target=True)
+            noise = (cfg.target_noise * torch.randn_like(mu)).clamp(
+                -cfg.target_noise_clip, cfg.target_noise_clip)
+            return (mu + noise).clamp(-1.0, 1.0)
+        logits = m.policy_logits(tokens, mask, slot, token_slot=token_slot, target=True)
+        return F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
+
     @torch.no_grad()
     def td_targets(self, b, slot=None):
         """y_i = r_i + γ · min_twin Q'_i(O', a') for agents still present after the step
-        (a'_j: hard Gumbel-softmax sample of j's target policy), y_i = r_i otherwise.
+        (a'_j: `smoothed_target_actions`), y_i = r_i otherwise.
         ``slot``: the batch's agent slots after `_present_slots` (computed if not given)."""
         m, cfg = self.module, self.config
         if slot is None:
@@ -209,9 +230,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         a_next = torch.zeros(*slot.shape, m.cfg["num_actions"], device=ntok.device)
         flat = next_valid.nonzero(as_tuple=True)
         if len(flat[0]):
-            logits = m.policy_logits(ntok[flat], nmsk[flat], slot[flat],
-                                     token_slot=token_slot[0], target=True)
-            a_next[flat] = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)
+            a_next[flat] = self.smoothed_target_actions(ntok[flat], nmsk[flat], slot[flat],
+                                                        token_slot[0])
         u_next, tab_next = m.critic_inputs(ntok, nmsk, token_slot, slot, next_valid, a_next,
                                            target=True)
         q_next = torch.stack([self._q(twin, u_next, tab_next, slot, next_valid, a_next,
@@ -224,12 +244,12 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         has = self.module.slot_has_module().to(slot.device)
         return torch.where(has[slot.clamp_min(0)] & (slot >= 0), slot, torch.full_like(slot, -1))
 
-    def _q(self, twin, u, tab, slot, present, actions_onehot, target=False):
+    def _q(self, twin, u, tab, slot, present, action_vecs, target=False):
         m = self.module
-        x = m.critic_action_inputs(twin, u, actions_onehot, slot, tab, target=target)
+        x = m.critic_action_inputs(twin, u, action_vecs, slot, tab, target=target)
         return m.critic_values(twin, x, present, slot, tab, target=target)
 
-    def _actor_loss(self, tok, msk, token_slot, slot, valid, onehot, u, tab):
+    def _actor_loss(self, tok, msk, token_slot, slot, valid, action_vecs, u, tab):
         """u: the critic's features of (O, replayed a), detached; tab: its per-slot tables.
 
         The agents whose policy terms count: every present agent, or in a few-shot phase
@@ -244,12 +264,16 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             return None
         tab = {k: _detached(v) for k, v in tab.items()}       # critic weights stay out
         flat = acting.nonzero(as_tuple=True)
-        logits, raw = m.policy_logits(tok[flat], msk[flat], slot[flat],
-                                      token_slot=token_slot[0], with_raw=True)
-        a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)   # ST
-        actions_pi = onehot.index_put(flat, a_pi)             # the others as replayed
+        if m.cfg.get("continuous", False):
+            a_pi, raw = m.policy_actions(tok[flat], msk[flat], slot[flat],
+                                         token_slot=token_slot[0], with_raw=True)
+        else:
+            logits, raw = m.policy_logits(tok[flat], msk[flat], slot[flat],
+                                          token_slot=token_slot[0], with_raw=True)
+            a_pi = F.gumbel_softmax(logits, tau=cfg.gumbel_temperature, hard=True)  # ST
+        actions_pi = action_vecs.index_put(flat, a_pi)             # the others as replayed
         with torch.no_grad():
-            x_replay = m.critic_action_inputs(0, u, onehot, slot, tab)
+            x_replay = m.critic_action_inputs(0, u, action_vecs, slot, tab)
         # Only the acting agents' features change: u_pi is computed for them alone.
         u_pi, _ = m.critic_inputs(tok, msk, token_slot, slot, acting, actions_pi, tab=tab)
         x_pi = m.critic_action_inputs(0, u_pi, actions_pi, slot, tab)
