@@ -32,7 +32,7 @@ def env_action(module, action):
     """A module's action as the env takes it: the int (Discrete), or the Box action with
     [-1, 1] mapped onto the space's bounds (what RLlib's `NormalizeAndClipActions` does on
     the env runners)."""
-    cfg = module.shared.model_config
+    cfg = getattr(module, "cfg", None) or {}        # RoMA's MultiRLModule: the model config
     if not cfg.get("continuous", False):
         return int(action)
     low, high = np.asarray(cfg["action_low"]), np.asarray(cfg["action_high"])
@@ -87,7 +87,7 @@ def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: 
             if bad:
                 raise ValueError(f"controller gave {bad}; allowed: {list(CONTROLLERS)}")
             learned[i] = {a: obs[i][a] for a in acting if kinds[i][a] == "module"}
-        greedy = _batched_greedy_actions(module, learned)
+        greedy = batched_greedy_actions(module, learned)
         for i in running:
             env, kind, actions = envs[i], kinds[i], greedy.get(i, {})
             if "scripted" in kind.values():
@@ -101,7 +101,7 @@ def play_episodes(module, env_name: str, env_config: dict, episodes: int, seed: 
     return {"team_return": {t: [r[t] for r in ret] for t in teams}, "touches": touches}
 
 
-def _batched_greedy_actions(module, obs_by_env: dict) -> dict:
+def batched_greedy_actions(module, obs_by_env: dict) -> dict:
     """`greedy_actions` for many envs at once: {env index: {agent: obs}} → {env index:
     {agent: action}}, one forward pass with each agent's rows stacked."""
     rows = {}

@@ -142,5 +142,7 @@ def test_roma_and_its_baseline_train_on_the_wrapped_scenarios(ray_session, confi
         assert np.isfinite(result["learners"]["__shared__"]["critic_loss"])
         assert algo.dynamic_agents.members == list(
             algo.config.make_probe_env().possible_agents)
+        with pytest.raises(ValueError, match=r"env EntityTokenWrapper has no set_roster"):
+            algo.add_agents("agent")                      # mpe2 cannot change N
     finally:
         algo.stop()

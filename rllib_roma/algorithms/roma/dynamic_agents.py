@@ -49,7 +49,7 @@ import numpy as np
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 from rllib_roma.algorithms.roma.start_search import MEAN, StartSearch
-from rllib_roma.entity_tokens import read_spec
+from rllib_roma.entity_tokens import find_spec_provider, read_spec
 from rllib_roma.envs.roster import Roster
 from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
 
@@ -201,8 +201,9 @@ class DynamicAgents:
 
     def _check_can_change(self) -> None:
         if not self.can_change_roster:
+            env = find_spec_provider(self.probe_env) or self.probe_env  # not RLlib's adapter
             raise ValueError(
-                f"env {type(self.probe_env).__name__} has no set_roster(members, "
+                f"env {type(env).__name__} has no set_roster(members, "
                 "mid_episode=False) method, so RoMA cannot change its agent set; add one "
                 "(docs/custom_envs.md), or keep the team fixed")
 
