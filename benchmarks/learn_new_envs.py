@@ -10,7 +10,7 @@
   Predator-Prey 3v1 (prey touches per episode: trained predators vs the scripted prey,
   and the scripted predators vs the trained prey).
 
-    python benchmarks/learn_new_envs.py spread box             # everything, 3 seeds
+    python benchmarks/learn_new_envs.py box spread --parallel 2 --episodes 2000   # as measured
     python benchmarks/learn_new_envs.py spread --sizes 3 --seeds 0 --episodes 500
     python benchmarks/learn_new_envs.py --summarize-only
 
@@ -41,18 +41,20 @@ BOX_PP = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2, "continuous_act
 
 
 def runs_of(args) -> list[dict]:
+    """Every run of the experiments asked for, in the order asked."""
     runs = []
-    if "spread" in args.experiments:
-        for n in args.sizes:
-            for algo in args.algos:
+    for experiment in args.experiments:
+        if experiment == "spread":
+            for n in args.sizes:
+                for algo in args.algos:
+                    for seed in args.seeds:
+                        runs.append({"key": f"spread_N{n}/{algo}/seed{seed}", "env": "spread",
+                                     "size": n, "algo": algo, "seed": seed})
+        else:
+            for env in ("finding_home", "predator_prey"):
                 for seed in args.seeds:
-                    runs.append({"key": f"spread_N{n}/{algo}/seed{seed}", "env": "spread",
-                                 "size": n, "algo": algo, "seed": seed})
-    if "box" in args.experiments:
-        for env in ("finding_home", "predator_prey"):
-            for seed in args.seeds:
-                runs.append({"key": f"box_{env}/RoMA/seed{seed}", "env": env, "size": None,
-                             "algo": "RoMA", "seed": seed})
+                    runs.append({"key": f"box_{env}/RoMA/seed{seed}", "env": env,
+                                 "size": None, "algo": "RoMA", "seed": seed})
     return runs
 
 
