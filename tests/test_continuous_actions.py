@@ -1,7 +1,7 @@
 """Box actions (issue 14, part 3): RoMA as TD3 proper — a deterministic tanh policy,
-Gaussian exploration, target-policy smoothing with clipped noise — learns, joins with the
-few-shot freeze bitwise, and checkpoints, as with Discrete actions. Bad action spaces are
-one clear error."""
+Gaussian exploration, target-policy smoothing with clipped noise — joins with the few-shot
+freeze bitwise and checkpoints as with Discrete actions (that it learns:
+tests/test_roma_learns.py). Bad action spaces are one clear error."""
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +13,7 @@ from test_entity_token_contract import Depot
 
 from rllib_roma import MAACConfig, MATD3AttentionConfig, RoMA, RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
-from rllib_roma.evaluation import evaluate, greedy_actions
+from rllib_roma.evaluation import greedy_actions
 
 BOX = {"continuous_actions": True}
 FH = {"num_green": 1, "num_red": 1, "capacity": 3, **BOX}
@@ -27,30 +27,6 @@ def config(env_config=None, **dynamic):
             .dynamic_agents(**{"few_shot_episodes": 8, "new_agent_init": "all_mean",
                                **dynamic})
             .debugging(seed=0))
-
-
-def test_a_short_run_with_box_actions_learns_finding_home(ray_session):
-    """One green agent, continuous forces: from its untrained greedy return (about -21:
-    μ = 0 is no force) to near the scripted policy's (about -7; random -27)."""
-    env = {"num_green": 1, "num_red": 0, **BOX}
-    algo = (RoMAConfig().environment("finding_home", env_config=env)
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-            .training(hidden_dim=16, embedding_dim=4, policy_feature_dim=32,
-                      value_feature_dim=32, block_hidden_dim=32, env_steps_per_cycle=20,
-                      train_batch_size_per_learner=256,
-                      num_steps_sampled_before_learning_starts=500,
-                      exploration_timesteps=3000, tau=0.05, gamma=0.95)
-            .debugging(seed=0)).build_algo()
-    try:
-        module = algo.learner_group._learner.module
-        start = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
-        for _ in range(400):                               # 8k env steps
-            algo.train()
-        end = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
-    finally:
-        algo.stop()
-    assert end > start + 5, (start, end)
-    assert end > -15.0, (start, end)
 
 
 def test_box_actions_are_deterministic_greedy_and_noisy_exploring(ray_session):
