@@ -102,6 +102,17 @@ def anchors(args) -> dict:
                               controller=lambda env, aid, p=p: p)
             fh[p] = float(np.mean(r["team_return"]["green"]))
         out["box_finding_home"] = fh
+        # Predator-Prey's scale: touches per episode of (predators, prey) policies.
+        pp = {}
+        for pred, prey in (("random", "scripted"), ("scripted", "scripted"),
+                           ("scripted", "random")):
+            def control(env, aid, _pred=pred, _prey=prey):
+                return _pred if env.team_of(aid) == "predator" else _prey
+
+            r = play_episodes(None, "predator_prey", BOX_PP, args.eval_episodes, EVAL_SEED,
+                              controller=control)
+            pp[f"{pred}_predators_vs_{prey}_prey"] = float(np.mean(r["touches"]))
+        out["box_predator_prey_touches"] = pp
     return out
 
 
