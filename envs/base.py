@@ -7,7 +7,15 @@ how rewards are computed; this class owns the parts that make agent sets dynamic
   same observation and action space, whatever the number of agents present.
 * ``agents`` — the agents that the next ``step()`` reports on (PettingZoo's meaning).
 * ``add_agent(team, mid_episode=False)`` / ``remove_agent(agent_id)`` / the config's
-  ``schedule`` / random ``dropout_prob``.
+  ``schedule`` / random ``dropout_prob`` / random ``arrival_prob``.
+
+Arrivals (``arrival_prob`` p, ``arrival_teams``): at each reset an agent of a random team
+(of ``arrival_teams``, default all) with a free slot joins with probability p, and with
+probability p another joins mid-episode after a uniformly drawn step in
+1..max_cycles-1 — until the capacity is reached. These joins start in the env itself
+(a robot coming online); a trainer learns of them from the agent ids it sees
+(RoMA: docs/architecture.md, "Env-started joins"). Seeded like ``dropout_prob``: the draws
+come from the env's ``np_random``, and none is drawn when p = 0.
 
 Leaving (remove, schedule or dropout) mid-episode: the body is taken out of the physics and
 masked out of everyone's observation at once; the next ``step()`` still reports the agent,
@@ -57,7 +65,8 @@ class TeamParticleEnv(ParallelEnv):
     def __init__(self, team_sizes: dict[str, int], capacity: int | dict[str, int] = 8,
                  max_cycles: int = 25, continuous_actions: bool = False,
                  schedule: list[dict] | None = None, dropout_prob: float = 0.0,
-                 render_mode: str | None = None, members: list[str] | None = None):
+                 render_mode: str | None = None, members: list[str] | None = None,
+                 arrival_prob: float = 0.0, arrival_teams: list[str] | None = None):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
                 f"render_mode {render_mode!r} is not allowed; allowed: "
@@ -65,8 +74,9 @@ class TeamParticleEnv(ParallelEnv):
             )
         if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
             raise ValueError(f"max_cycles is {max_cycles!r}; it must be an int >= 1")
-        if not isinstance(dropout_prob, (int, float)) or not 0.0 <= dropout_prob <= 1.0:
-            raise ValueError(f"dropout_prob is {dropout_prob!r}; it must be in [0, 1]")
+        for name, p in (("dropout_prob", dropout_prob), ("arrival_prob", arrival_prob)):
+            if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} is {p!r}; it must be in [0, 1]")
         self.roster = Roster(team_sizes, capacity, self.TEAMS)
         if members is not None:
             # An explicit roster (e.g. written into env_config by a trainer after joins and
@@ -75,6 +85,14 @@ class TeamParticleEnv(ParallelEnv):
         self.max_cycles = max_cycles
         self.continuous_actions = bool(continuous_actions)
         self.dropout_prob = float(dropout_prob)
+        self.arrival_prob = float(arrival_prob)
+        if arrival_teams is None:
+            arrival_teams = list(self.TEAMS)
+        if isinstance(arrival_teams, str) or not all(t in self.TEAMS for t in arrival_teams) \
+                or not arrival_teams:
+            raise ValueError(f"arrival_teams is {arrival_teams!r}; it must be a non-empty list "
+                             f"of teams from {list(self.TEAMS)}")
+        self.arrival_teams = [t for t in self.TEAMS if t in arrival_teams]
         self.render_mode = render_mode
         self.schedule = parse_schedule(schedule, self.TEAMS, self.roster.possible_agents,
                                        max_cycles)
@@ -111,6 +129,7 @@ class TeamParticleEnv(ParallelEnv):
         self._joined: set[str] = set()        # reported next step, sent no action
         self._used_this_episode: set[str] = set()
         self._dropout_at: dict[str, int] = {}
+        self._arrival_at: int | None = None   # step of this episode's mid-episode arrival
         self._canvas = None
         self._rng_at_reset: dict | None = None       # see `resume_state`
         self._resume: dict | None = None
@@ -252,6 +271,17 @@ class TeamParticleEnv(ParallelEnv):
                     "an episode needs at least one agent"
                 )
 
+    def _arrive(self, mid_episode: bool) -> str | None:
+        """One agent of a random arrival team with a free slot joins (an env-started
+        join); None when every such team is full."""
+        exclude = self._used_this_episode if mid_episode else ()
+        open_teams = [t for t in self.arrival_teams
+                      if self.roster.has_free_slot(t, exclude=exclude)]
+        if not open_teams:
+            return None
+        team = open_teams[int(self.np_random.integers(len(open_teams)))]
+        return self._join(team, mid_episode, why="arrival")
+
     def _apply_schedule(self, step: int | None) -> None:
         for entry in entries_at(self.schedule, self._episode, step):
             for aid in entry.leave:
@@ -328,6 +358,12 @@ class TeamParticleEnv(ParallelEnv):
         self._leaving.clear()
         self._joined.clear()
         self._apply_schedule(step=None)
+        self._arrival_at = None
+        if self.arrival_prob > 0.0:
+            if self.np_random.random() < self.arrival_prob:
+                self._arrive(mid_episode=False)
+            if self.max_cycles > 1 and self.np_random.random() < self.arrival_prob:
+                self._arrival_at = int(self.np_random.integers(1, self.max_cycles))
         self.agents = self.roster.sorted_members()
         self._used_this_episode = set(self.agents)
         self._in_physics = []
@@ -371,6 +407,8 @@ class TeamParticleEnv(ParallelEnv):
                   if a in actions and a not in self._joined}
         # Roster changes due now (schedule entries and dropouts after `self.steps` steps).
         self._apply_schedule(step=self.steps)
+        if self._arrival_at == self.steps:
+            self._arrive(mid_episode=True)
         for aid, at in self._dropout_at.items():
             if at == self.steps and aid in self._in_physics:
                 self._depart(aid, "dropout")

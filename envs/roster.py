@@ -139,6 +139,11 @@ class Roster:
     def sorted_members(self) -> list[str]:
         return sorted(self.members, key=self.slot_index.__getitem__)
 
+    def has_free_slot(self, team: str, exclude: Iterable[str] = ()) -> bool:
+        """Whether ``team`` has a slot that is neither a member nor in ``exclude``."""
+        taken = self.members | set(exclude)
+        return any(aid not in taken for aid in self.slots_of_team[team])
+
     def free_slot(self, team: str, exclude: Iterable[str] = ()) -> str:
         """Lowest slot of ``team`` that is neither a member nor in ``exclude``."""
         self.check_team(team)

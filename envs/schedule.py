@@ -9,6 +9,11 @@ An entry is a dict::
 ``at_episode`` counts the resets of this env instance from 0 (RLlib's env checker resets
 once on construction, which counts). ``at_step`` (optional, 1 … max_cycles-1) makes the
 change happen mid-episode, after that many steps.
+
+``"by"`` (optional) says who applies an entry when a trainer runs the env: ``"algorithm"``
+(the default: RoMA takes the entry over and applies it from the driver, modules first) or
+``"env"`` (each env copy applies it itself, as an env started by no one would: for RoMA an
+env-started join). An env on its own applies every entry.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-_ALLOWED_KEYS = {"at_episode", "at_step", "join", "leave"}
+_ALLOWED_KEYS = {"at_episode", "at_step", "join", "leave", "by"}
+#: Who applies an entry under a trainer (see the module docstring).
+APPLIERS = ("algorithm", "env")
 
 
 @dataclass(frozen=True)
@@ -25,6 +32,7 @@ class ScheduleEntry:
     at_step: int | None = None  # None: at the reset that starts the episode
     join: dict[str, int] = field(default_factory=dict)
     leave: tuple[str, ...] = ()
+    by: str = "algorithm"
 
 
 def _nonneg_int(value, name: str, entry, minimum: int = 0) -> int:
@@ -92,7 +100,11 @@ def parse_schedule(schedule, teams: Sequence[str], possible_agents: Sequence[str
                     f"schedule entry {dict(entry)!r}: unknown agent id {aid!r}; allowed ids "
                     f"are the slots {possible_agents[0]!r} … {possible_agents[-1]!r}"
                 )
-        entries.append(ScheduleEntry(at_episode, at_step, dict(join), tuple(leave)))
+        by = entry.get("by", "algorithm")
+        if by not in APPLIERS:
+            raise ValueError(f"schedule entry {dict(entry)!r}: by={by!r} is not allowed; "
+                             f"allowed: {list(APPLIERS)}")
+        entries.append(ScheduleEntry(at_episode, at_step, dict(join), tuple(leave), by))
     # Stable order: by time, reset-time entries of an episode before its mid-episode ones.
     entries.sort(key=lambda e: (e.at_episode, -1 if e.at_step is None else e.at_step))
     return entries
@@ -101,3 +113,10 @@ def parse_schedule(schedule, teams: Sequence[str], possible_agents: Sequence[str
 def entries_at(entries: Sequence[ScheduleEntry], episode: int,
                step: int | None) -> list[ScheduleEntry]:
     return [e for e in entries if e.at_episode == episode and e.at_step == step]
+
+
+def split_by_applier(schedule) -> tuple[list, list]:
+    """A raw schedule (list of entry dicts) → (the algorithm's entries, the env's)."""
+    entries = list(schedule or [])
+    env = [e for e in entries if isinstance(e, Mapping) and e.get("by") == "env"]
+    return [e for e in entries if not (isinstance(e, Mapping) and e.get("by") == "env")], env

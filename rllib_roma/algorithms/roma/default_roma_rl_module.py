@@ -17,11 +17,29 @@ from rllib_roma.entity_tokens import read_spec
 
 #: Module id of the module that owns every shared layer; never mapped to an agent.
 SHARED_MODULE_ID = "__shared__"
+#: Module id, on env runners only, of the type-agnostic placeholder through which an agent
+#: acts that the env started on its own before its module exists there (env-started
+#: joins: the shared layers, a zero ID embedding, uniform selectors).
+NEWCOMER_MODULE_ID = "__newcomer__"
+#: Module ids that are no agent's own module.
+NOT_AN_AGENT = (SHARED_MODULE_ID, NEWCOMER_MODULE_ID)
 
 
 def map_agent_to_own_module(agent_id, episode=None, **kwargs):
-    """RoMA's policy mapping: every agent acts with its own module (id == agent id)."""
+    """RoMA's policy mapping: every agent acts with its own module (id == agent id). On
+    env runners `newcomer_mapping` takes its place in each episode."""
     return agent_id
+
+
+def newcomer_mapping(rl_module):
+    """The policy mapping of an env runner's episodes: an agent whose module exists on
+    this runner acts with it; one the env started before its module got here acts through
+    the placeholder `NEWCOMER_MODULE_ID` (RLlib keeps an agent's module for the whole
+    episode: `MultiAgentEpisode.module_for` caches it, `cut()` passes it on)."""
+    def mapping(agent_id, episode=None, **kwargs):
+        return agent_id if agent_id in rl_module else NEWCOMER_MODULE_ID
+
+    return mapping
 
 
 def check_entity_token_space(space, agent_id) -> tuple[int, int]:
@@ -113,8 +131,11 @@ def roma_module_classes():
 
 
 def roma_module_spec(model_config: dict, agent_ids, observation_space, action_space,
-                     inference_only: bool, classes=None) -> MultiRLModuleSpec:
-    """``classes``: (shared, agent, multi) module classes (default: RoMA's)."""
+                     inference_only: bool, classes=None,
+                     newcomer_class=None) -> MultiRLModuleSpec:
+    """``classes``: (shared, agent, multi) module classes (default: RoMA's);
+    ``newcomer_class``: the env runners' placeholder module (`NEWCOMER_MODULE_ID`), added
+    to inference-only specs if given."""
     shared_cls, agent_cls, multi_cls = classes or roma_module_classes()
 
     def spec(cls):
@@ -128,6 +149,8 @@ def roma_module_spec(model_config: dict, agent_ids, observation_space, action_sp
             raise ValueError(f"agent id {aid!r} is not a slot of the env; allowed: "
                              f"{list(model_config['slot_index'])}")
         specs[aid] = spec(agent_cls)
+    if inference_only and newcomer_class is not None:
+        specs[NEWCOMER_MODULE_ID] = spec(newcomer_class)
     return MultiRLModuleSpec(multi_rl_module_class=multi_cls, rl_module_specs=specs,
                              inference_only=inference_only)
 

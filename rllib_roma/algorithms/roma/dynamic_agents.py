@@ -199,6 +199,38 @@ class DynamicAgents:
             start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
 
+    def adopt(self, agent_ids, source: str = "env") -> RosterChange | None:
+        """Agents the env started on its own (reported by the env runners): the driver's
+        roster takes them in, through the same join path as `join` — a new module for
+        each id without one (its start as `new_agent_init` says; a few-shot phase), a
+        returning agent keeps its module. None when every id is known already (e.g. two
+        runners reported one id). An id that is not a slot of the env is one error."""
+        unknown = [a for a in agent_ids if a not in self.roster.team_of]
+        if unknown:
+            raise ValueError(f"the env started agent(s) {unknown}, which are not slots of "
+                             f"the env; allowed: its possible_agents "
+                             f"{list(self.roster.team_of)}")
+        ids = [a for a in self.roster.possible_agents if a in set(agent_ids)
+               and (a not in self.roster.members or a not in self.modules)]
+        if not ids:
+            return None
+        new = [a for a in ids if a not in self.modules]
+        returning = [a for a in ids if a not in new]
+        reference = []
+        if new:
+            teams = {self.roster.team_of[a] for a in new}
+            # The start never reads the team unless new_agent_init="team_mean" says so.
+            reference = self.init_reference(teams.pop()) if len(teams) == 1 else \
+                self.init_reference(None)
+            self._start_few_shot(new, reference)
+        self.roster.members.update(ids)
+        for aid in ids:
+            self.absent_since.pop(aid, None)
+        return RosterChange(
+            members=self.members if self.can_change_roster else None, new_agents=new,
+            start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
+            events=[self.event("join", ids, source, new=new, returning=returning)])
+
     def _check_can_change(self) -> None:
         if not self.can_change_roster:
             env = find_spec_provider(self.probe_env) or self.probe_env  # not RLlib's adapter

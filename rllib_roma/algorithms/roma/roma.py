@@ -45,6 +45,7 @@ from rllib_roma.algorithms.roma.checkpoint_checks import (
 )
 from rllib_roma.algorithms.roma.cycle_sampler import CycleSampler
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
+    NOT_AN_AGENT,
     SHARED_MODULE_ID,
     env_model_config,
     map_agent_to_own_module,
@@ -56,6 +57,7 @@ from rllib_roma.algorithms.roma.dynamic_agents import (
     FEW_SHOT_ACTOR_LOSSES,
     NEW_AGENT_INITS,
     DynamicAgents,
+    initial_members,
 )
 from rllib_roma.algorithms.roma.dynamic_agents_callback import DynamicAgentsCallback
 from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
@@ -65,6 +67,7 @@ from rllib_roma.algorithms.roma.roster_sync import (
     push_weights,
     sync_restarted_runners,
 )
+from rllib_roma.envs.schedule import split_by_applier
 
 logger = logging.getLogger(__name__)
 
@@ -138,6 +141,10 @@ class RoMAConfig(AlgorithmConfig):
 
     #: Each agent its own token feature extractor (MATD3Attention); RoMA shares them.
     per_agent_encoders = False
+    #: Agents the env starts on its own act through a type-agnostic placeholder until
+    #: their modules exist (`NEWCOMER_MODULE_ID`): RoMA's shared policy can; the
+    #: baselines' per-agent parts cannot.
+    takes_env_started_joins = True
     #: The algorithm's own `.training(...)` settings and their defaults.
     TRAINING_DEFAULTS = ROMA_DEFAULTS
 
@@ -243,11 +250,11 @@ class RoMAConfig(AlgorithmConfig):
         return mc
 
     def initial_agent_ids(self, env=None) -> list[str]:
+        """The agents with a module from the start: the env's roster before any reset
+        (`initial_members`; a reset could already bring an env-started arrival)."""
         if self.is_multi_agent and self.policies:
-            return [p for p in self.policies if p != SHARED_MODULE_ID]
-        env = env or self.make_probe_env()
-        obs, _ = env.reset(seed=0)
-        return [a for a in env.possible_agents if a in obs]
+            return [p for p in self.policies if p not in NOT_AN_AGENT]
+        return initial_members(env or self.make_probe_env())
 
     @property
     def overlaps_sampling(self) -> bool:
@@ -270,9 +277,16 @@ class RoMAConfig(AlgorithmConfig):
         mc = self.roma_model_config(probe)
         agents = self.initial_agent_ids(probe)
         first = probe.possible_agents[0]
+        newcomer = None
+        if self.takes_env_started_joins:
+            from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import (
+                RoMANewcomerModule,
+            )
+
+            newcomer = RoMANewcomerModule
         return roma_module_spec(mc, agents, probe.observation_spaces[first],
                                 probe.action_spaces[first], inference_only,
-                                classes=self.module_classes())
+                                classes=self.module_classes(), newcomer_class=newcomer)
 
     def module_classes(self):
         """(shared, agent, multi) RLModule classes of this algorithm."""
@@ -341,13 +355,18 @@ class RoMAConfig(AlgorithmConfig):
         # The env's own schedule would add agents inside the env runners, before their
         # modules exist there (RLlib: bare AssertionError, multi_agent_episode.py:520):
         # the algorithm takes it over and applies it from the driver.
+        # Entries with "by": "env" stay in the env (env-started joins and leaves).
         env_config = dict(self.env_config or {})
         if "schedule" in env_config:
-            if self.agent_schedule is not None:
+            self.make_probe_env()                 # the env validates the schedule
+            ours, envs_own = split_by_applier(env_config.pop("schedule"))
+            if ours and self.agent_schedule is not None:
                 raise ValueError("a roster schedule is given twice (env_config['schedule'] "
                                  "and dynamic_agents(agent_schedule=...)); give one")
-            self.make_probe_env()                 # the env validates the schedule
-            self.agent_schedule = env_config.pop("schedule")
+            if ours:
+                self.agent_schedule = ours
+            if envs_own:
+                env_config["schedule"] = envs_own
             self.env_config = env_config
         elif self.agent_schedule is not None:
             self.env_config = {**env_config, "schedule": self.agent_schedule}
@@ -444,6 +463,7 @@ class RoMA(Algorithm):
                                         action_dim=mc["num_actions"] if mc["continuous"]
                                         else None)
         self._assembler = EpisodeAssembler()
+        self._env_started: set[str] = set()      # ids reported since the last update
         self._sampler = CycleSampler(self)
         self.dynamic_agents = DynamicAgents(self.config, probe, self.config.policies,
                                             mc["slot_index"])
@@ -481,8 +501,14 @@ class RoMA(Algorithm):
         apply_roster_change(self, self.dynamic_agents.leave(agent_ids, mid_episode=mid_episode))
 
     def update_roster(self) -> None:
-        """After an iteration (`DynamicAgentsCallback`): schedule entries that came due,
-        a due start-search option, the end of a few-shot phase, long absences."""
+        """After an iteration (`DynamicAgentsCallback`): agents the env started on its
+        own (reported by the env runners), schedule entries that came due, a due
+        start-search option, the end of a few-shot phase, long absences."""
+        reported, self._env_started = sorted(self._env_started), set()
+        if reported:
+            change = self.dynamic_agents.adopt(reported)
+            if change is not None:
+                apply_roster_change(self, change)
         for change in self.dynamic_agents.iteration_end():
             apply_roster_change(self, change)
 
@@ -501,6 +527,10 @@ class RoMA(Algorithm):
     def _ingest(self, episodes, env_runner_results) -> None:
         """Sampled episode chunks → metrics, finished episodes → replay rows."""
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        # Env-started joins the runners reported (`DynamicAgentsCallback`); taken up after
+        # the iteration, in `update_roster`. Two runners reporting one id: one module.
+        for runner_result in env_runner_results:
+            self._env_started.update(_reported_newcomers(runner_result))
         finished = self._assembler.add(episodes)
         for episode in finished:
             self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
@@ -622,3 +652,13 @@ class RoMA(Algorithm):
             self.env_runner_group.sync_weights(
                 from_worker_or_learner_group=self.learner_group, inference_only=True,
                 timeout_seconds=None)
+
+
+def _reported_newcomers(runner_result) -> set[str]:
+    """The agent ids one env runner's metrics report as acting through the newcomer
+    placeholder (`DynamicAgentsCallback.on_episode_step`)."""
+    from rllib_roma.algorithms.roma.dynamic_agents_callback import PLACEHOLDER_STEPS_KEY
+
+    reported = runner_result.get(PLACEHOLDER_STEPS_KEY) if hasattr(runner_result, "get") \
+        else None
+    return {str(aid) for aid in reported} if isinstance(reported, dict) else set()

@@ -35,7 +35,11 @@ from ray.rllib.utils.annotations import override
 from torch import nn
 from torch.nn import functional as F
 
-from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+from rllib_roma.algorithms.roma.default_roma_rl_module import (
+    NEWCOMER_MODULE_ID,
+    NOT_AN_AGENT,
+    SHARED_MODULE_ID,
+)
 from rllib_roma.algorithms.roma.torch.roma_networks import (
     CandidateBlocks,
     CriticNet,
@@ -194,6 +198,21 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
                          "gathers every agent's embedding; call the MultiRLModule")
 
 
+class RoMANewcomerModule(TorchRLModule):
+    """The env runners' placeholder (`NEWCOMER_MODULE_ID`) for agents the env started
+    before their module exists on the runner. It owns nothing: `RoMAMultiRLModule` runs
+    its rows through the shared layers with each row's slot read from its own token
+    (``is_self``) and that slot's table rows — zeros (a neutral ID embedding) and zero
+    selector logits (a uniform mix of the K blocks) while the slot has no module: a
+    policy that reads no type. Once the agent's module arrives, the same rows use it."""
+
+    def setup(self):
+        pass
+
+    def _forward(self, batch, **kwargs):
+        raise ValueError(f"{NEWCOMER_MODULE_ID!r} acts only through RoMAMultiRLModule")
+
+
 class RoMAMultiRLModule(MultiRLModule):
     """Runs all agents' policies (and, on learners, critics) in single batched passes."""
 
@@ -209,9 +228,9 @@ class RoMAMultiRLModule(MultiRLModule):
     def _link(self, module_id):
         if module_id == SHARED_MODULE_ID:
             for mid, m in self._rl_modules.items():
-                if mid != SHARED_MODULE_ID:
+                if mid not in NOT_AN_AGENT:
                     object.__setattr__(m, "_shared", self._rl_modules[SHARED_MODULE_ID])
-        elif SHARED_MODULE_ID in self._rl_modules:
+        elif module_id != NEWCOMER_MODULE_ID and SHARED_MODULE_ID in self._rl_modules:
             object.__setattr__(self._rl_modules[module_id], "_shared", self.shared)
 
     # ------------------------------------------------------------------ structure
@@ -224,7 +243,7 @@ class RoMAMultiRLModule(MultiRLModule):
         return self.shared.model_config
 
     def agent_module_ids(self) -> list[str]:
-        return [m for m in self._rl_modules if m != SHARED_MODULE_ID]
+        return [m for m in self._rl_modules if m not in NOT_AN_AGENT]
 
     def slot_of(self, module_id: str) -> int:
         try:
@@ -404,14 +423,17 @@ class RoMAMultiRLModule(MultiRLModule):
         if missing:
             # Else RLlib fails later with a bare AssertionError (multi_agent_episode.py:520).
             raise ValueError(
-                f"agent(s) {missing} act on this env runner but have no module here; agents "
-                "must join through the algorithm (algo.add_agents(...) or the env_config "
-                "schedule), which creates their modules everywhere first, not through a "
-                "direct env.add_agent(...) call on an env runner's env")
+                f"agent(s) {missing} act on this env runner but have no module here: the env "
+                "started them on its own, which only RoMA takes (its newcomer placeholder "
+                "acts for them until their modules exist); with this algorithm agents must "
+                "join through it (algo.add_agents(...) or the env_config schedule)")
         # Slot order, not the batch's: RLlib's connectors order modules by set iteration
         # (string hashes differ per process), and the random draws below go in this order,
-        # so a seeded run would otherwise act differently in every process.
-        mids = sorted((m for m in batch if m != SHARED_MODULE_ID), key=self.slot_of)
+        # so a seeded run would otherwise act differently in every process. The
+        # placeholder's rows (env-started newcomers) come last.
+        mids = sorted((m for m in batch if m not in NOT_AN_AGENT), key=self.slot_of)
+        if NEWCOMER_MODULE_ID in batch:
+            mids.append(NEWCOMER_MODULE_ID)
         if not mids:
             return {}
         obs = [batch[m][Columns.OBS] for m in mids]
@@ -420,8 +442,10 @@ class RoMAMultiRLModule(MultiRLModule):
         sizes = [len(o["tokens"]) for o in obs]
         tokens = torch.cat([o["tokens"] for o in obs]).float()
         mask = torch.cat([o["mask"] for o in obs]) > 0.5
-        self_slot = torch.cat([torch.full((n,), self.slot_of(m), dtype=torch.long)
-                               for m, n in zip(mids, sizes, strict=True)]).to(tokens.device)
+        self_slot = torch.cat([
+            self.observer_slots(o) if m == NEWCOMER_MODULE_ID else
+            torch.full((n,), self.slot_of(m), dtype=torch.long)
+            for m, o, n in zip(mids, obs, sizes, strict=True)]).to(tokens.device)
         if self.cfg.get("continuous", False):
             actions = self.policy_actions(tokens, mask, self_slot)
             extra = {}
@@ -435,6 +459,19 @@ class RoMAMultiRLModule(MultiRLModule):
         for i, (m, a) in enumerate(zip(mids, actions.split(sizes), strict=True)):
             out[m] = {Columns.ACTIONS: a, **{k: v[i] for k, v in extra.items()}}
         return out
+
+    def observer_slots(self, obs) -> torch.Tensor:
+        """(N,) the slot of each row's observer, read from its own token (the
+        ``is_self`` feature among the agent-slot tokens): the placeholder's rows carry no
+        agent id."""
+        S, f = self.cfg["num_agent_slots"], self.cfg["is_self_feature"]
+        flags = obs["tokens"][:, :S, f].float() * (obs["mask"][:, :S] > 0.5)
+        best, slot = flags.max(dim=-1)
+        if not (best > 0.5).all():
+            raise ValueError("an agent acting through the newcomer placeholder has no own "
+                             "token (is_self) among the env's agent slots: the env started "
+                             "an agent whose id is not one of its possible_agents")
+        return slot.long()
 
     def _explore_discrete(self, logits, t):
         """ε-greedy around samples of the policy: with probability ε a uniform action."""
@@ -538,4 +575,5 @@ def _stack_heads(heads: list[CandidateBlocks]):
     return tuple(torch.cat([getattr(h, n) for h in heads]) for n in ("w1", "b1", "w2", "b2"))
 
 
-__all__ = ["RoMAAgentModule", "RoMAMultiRLModule", "RoMASharedModule", "exploration_epsilon"]
+__all__ = ["RoMAAgentModule", "RoMAMultiRLModule", "RoMANewcomerModule", "RoMASharedModule",
+           "exploration_epsilon"]
