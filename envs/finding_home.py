@@ -38,6 +38,7 @@ class FindingHomeEnv(TeamParticleEnv):
                 observation shape, not the number of agents present.
             collision_penalty: c in the reward, per overlapping pair per step.
             **kwargs: max_cycles (25), continuous_actions (False), schedule, dropout_prob,
+                arrival_prob, arrival_teams (env-started joins: `base.py`),
                 render_mode, members (explicit roster, wins over the team sizes)
                 — see `TeamParticleEnv`.
         """

@@ -50,6 +50,7 @@ class PredatorPreyEnv(TeamParticleEnv):
             num_obstacles: fixed obstacles (landmarks), >= 0.
             capacity: slots per team (int or {"predator": n, "prey": m}).
             **kwargs: max_cycles (25), continuous_actions, schedule, dropout_prob,
+                arrival_prob, arrival_teams (env-started joins: `base.py`),
                 render_mode, members (explicit roster, wins over the team sizes)
                 — see `TeamParticleEnv`.
         """

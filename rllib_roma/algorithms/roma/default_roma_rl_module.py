@@ -36,8 +36,16 @@ def newcomer_mapping(rl_module):
     this runner acts with it; one the env started before its module got here acts through
     the placeholder `NEWCOMER_MODULE_ID` (RLlib keeps an agent's module for the whole
     episode: `MultiAgentEpisode.module_for` caches it, `cut()` passes it on)."""
+    slots = list(rl_module.cfg["slot_index"])
+
     def mapping(agent_id, episode=None, **kwargs):
-        return agent_id if agent_id in rl_module else NEWCOMER_MODULE_ID
+        if agent_id in rl_module:
+            return agent_id
+        if agent_id not in slots:
+            # Else RLlib fails inside the episode (no space for that id).
+            raise ValueError(f"the env started agent {agent_id!r}, which is not a slot of "
+                             f"the env; allowed: its possible_agents {slots}")
+        return NEWCOMER_MODULE_ID
 
     return mapping
 
