@@ -118,7 +118,7 @@ def runner_modules(algo):
 
 
 def test_arrivals_on_two_remote_runners_become_modules_with_the_phase_frozen(ray_session):
-    algo = config({**FH, "arrival_prob": 0.5}).build_algo()
+    algo = config({**FH, "arrival_prob": 0.5}, few_shot_episodes=40).build_algo()
     try:
         lrn = algo.learner_group._learner
         frozen_checked = placeholder_rows_checked = False
@@ -126,11 +126,12 @@ def test_arrivals_on_two_remote_runners_become_modules_with_the_phase_frozen(ray
             known = set(algo.dynamic_agents.modules)
             before, _ = snapshot(lrn)
             in_phase = algo.dynamic_agents.phase == "few_shot"
-            result = algo.train()
+            updates = int(lrn.module.shared.critic_update_count)
+            algo.train()
             new = set(algo.dynamic_agents.modules) - known
             after, _ = snapshot(lrn)
             if in_phase and algo.dynamic_agents.phase == "few_shot" and \
-                    lrn.module.shared.critic_update_count > 0:
+                    lrn.module.shared.critic_update_count > updates:   # it learned, and
                 assert SHARED_MODULE_ID not in changed(before, after)   # bitwise frozen
                 frozen_checked = True
             for aid in new:        # its steps before its module existed: in its slot
