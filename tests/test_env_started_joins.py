@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from rllib_roma.envs import FindingHomeEnv
 from roma_helpers import TINY, changed, snapshot
 
 from rllib_roma import RoMA, RoMAConfig
@@ -16,7 +17,6 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
     SHARED_MODULE_ID,
 )
 from rllib_roma.entity_tokens import EntityTokenSpec
-from rllib_roma.envs import FindingHomeEnv
 
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 
