@@ -237,6 +237,12 @@ def plot(data: dict, path: Path) -> None:
         if panel in data["anchors"]:
             ax.axhline(1.0, ls=":", c="green")
             ax.axhline(0.0, ls=":", c="red")
+        touches = data["anchors"].get("box_predator_prey_touches")
+        if panel == "box_predator_prey" and touches:
+            ax.axhline(touches["scripted_predators_vs_scripted_prey"], ls=":", c="green",
+                       label="scripted predators")
+            ax.axhline(touches["random_predators_vs_scripted_prey"], ls=":", c="red",
+                       label="random predators")
         ax.set_title(panel)
         ax.set_xlabel("training episodes")
         ax.legend(fontsize=8)
@@ -282,9 +288,10 @@ def main() -> None:
         print(json.dumps(data["summary"], indent=1))
         return None
     data["anchors"].update(anchors(args))
-    data.setdefault("meta", {})[" ".join(args.experiments)] = {
+    # Every invocation's command, versions and machine (a resumed run adds one).
+    data.setdefault("invocations", []).append({
         **base_metadata(), "episodes": args.episodes, "seeds": args.seeds,
-        "eval_episodes": args.eval_episodes, "eval_seed": EVAL_SEED}
+        "eval_episodes": args.eval_episodes, "eval_seed": EVAL_SEED})
     save(data, out)
     print("anchors:", json.dumps(data["anchors"]), flush=True)
     todo = [r for r in runs_of(args) if r["key"] not in data["runs"]]
