@@ -114,7 +114,9 @@ def test_env_runners_on_a_second_node_get_joins_leaves_and_weights(tmp_path):
     (runner,) = out["runners"]
     assert runner["node"] == out["second_node"]           # placed by the custom resource
     assert out["joined"] == ["green_1"]
-    assert "green_1" in runner["modules"] and runner["modules"] == out["learner_modules"]
+    # Runners also hold the env-started newcomers' placeholder (no learner twin).
+    assert runner["modules"] == sorted([*out["learner_modules"], "__newcomer__"])
+    assert "green_1" in runner["modules"]
     assert out["runner_weights_equal_learner"]
     assert out["roster"] == ["green_0", "green_1"]
     assert runner["members"] and all(m == ["green_0", "green_1"] for m in runner["members"])

@@ -157,6 +157,9 @@ def test_new_module_with_learner_weights_on_every_remote_runner_before_first_ste
         for state in on_runners:
             assert ids[0] in state
             for mid, weights in state.items():
+                if mid == "__newcomer__":          # RoMA runners' placeholder: owns nothing
+                    assert not weights and algo.config.takes_env_started_joins
+                    continue
                 learner_state = lrn_module[mid].state_dict()
                 for k, v in weights.items():
                     assert torch.equal(v, learner_state[k]), (mid, k)
@@ -507,18 +510,29 @@ def test_restore_does_not_apply_a_schedule_entry_twice(ray_session, tmp_path):
         restored.stop()
 
 
-def test_an_agent_added_behind_the_algorithms_back_gets_a_clear_error(ray_session):
-    """Not RLlib's bare AssertionError (multi_agent_episode.py:520)."""
+@pytest.mark.parametrize("algo", ["RoMA", "MATD3Attention"])
+def test_an_agent_added_on_a_runner_acts_through_the_placeholder_or_is_refused(ray_session,
+                                                                              algo):
+    """RoMA: an agent the env started (here a direct `add_agent` on a runner's env) acts
+    through the placeholder (issue 15). A baseline has none: one clear error, not RLlib's
+    bare AssertionError (multi_agent_episode.py:520)."""
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
-    cfg = config()
+    cfg = config(algo=algo)
     cfg.validate()
     runner = MultiAgentEnvRunner(config=cfg)
     try:
         runner.env.envs[0].unwrapped.add_agent("green")
-        with pytest.raises(ValueError, match=r"agent\(s\) \['green_1'\] act on this env "
-                                             r"runner but have no module here"):
-            runner.sample(num_episodes=2)
+        if algo == "RoMA":
+            episodes = runner.sample(num_episodes=2)
+            modules = {ep.agent_episodes["green_1"].module_id for ep in episodes
+                       if "green_1" in ep.agent_episodes}
+            assert modules == {"__newcomer__"}
+        else:
+            with pytest.raises(ValueError, match=r"agent\(s\) \['green_1'\] act on this env "
+                                                 r"runner but have no module here: the env "
+                                                 r"started them on its own"):
+                runner.sample(num_episodes=2)
     finally:
         runner.stop()
 

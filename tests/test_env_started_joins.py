@@ -157,6 +157,33 @@ def runner_module_self_feature(lrn):
     return lrn.module.cfg["is_self_feature"]
 
 
+def test_two_runners_reporting_one_id_make_one_module(ray_session):
+    from ray.rllib.utils.metrics.metrics_logger import MetricsLogger
+
+    from rllib_roma.algorithms.roma.dynamic_agents_callback import PLACEHOLDER_STEPS_KEY
+
+    def runner_report(steps):            # what a runner's `get_metrics()` returns
+        logger = MetricsLogger()
+        for aid, n in steps.items():
+            logger.log_value((PLACEHOLDER_STEPS_KEY, aid), n, reduce="sum",
+                             clear_on_reduce=True)
+        return logger.reduce()
+
+    algo = config(dict(FH), num_env_runners=0).build_algo()
+    try:
+        reports = [runner_report({"green_1": 30}), runner_report({"green_1": 12, "red_1": 4})]
+        algo._ingest([], reports)                      # two runners' metrics, one id twice
+        algo.update_roster()
+        assert sorted(algo.dynamic_agents.modules) == ["green_0", "green_1", "red_0", "red_1"]
+        assert [e["new"] for e in algo.dynamic_agents.events if e["source"] == "env"] == \
+            [["green_1", "red_1"]]
+        algo._ingest([], reports[:1])                  # reported again later: nothing new
+        algo.update_roster()
+        assert len([e for e in algo.dynamic_agents.events if e["source"] == "env"]) == 1
+    finally:
+        algo.stop()
+
+
 def test_a_checkpoint_after_an_env_started_join_restores_with_its_module(ray_session,
                                                                        tmp_path):
     algo = config({**FH, "arrival_prob": 1.0}, num_env_runners=0).build_algo()
@@ -245,13 +272,16 @@ def test_roma_trains_through_a_third_party_env_that_spawns_an_agent_at_step_7(ra
             .debugging(seed=0)).build_algo()
     try:
         assert algo.dynamic_agents.modules == ["rover_0"]
-        seen = set()
+        seen, own_module = set(), set()
         for _ in range(8):
             result = algo.train()
             seen |= set(result["env_runners"].get("agent_episode_returns_mean", {}))
+            own_module |= set(result["env_runners"].get("module_episode_returns_mean", {}))
         assert algo.dynamic_agents.modules == ["rover_0", "rover_1"]
         assert "rover_1" in algo.learner_group._learner.module.keys()
         assert "rover_1" in seen
+        assert {"rover_1", NEWCOMER_MODULE_ID} <= own_module   # first the placeholder, then
+        # its own module (RLlib's per-module returns name the module each episode used)
         assert np.isfinite(result["learners"]["__shared__"]["critic_loss"])
     finally:
         algo.stop()

@@ -97,7 +97,9 @@ def test_a_killed_env_runner_restarts_with_modules_weights_and_roster(ray_sessio
         assert RESTARTS, f"the killed runner was not restored within {RECOVERY_LIMIT_S} s"
         print(f"recovered {time.perf_counter() - t0:.1f} s after the kill")
         (view,), learner_weights = RESTARTS[0]
-        assert view["modules"] == sorted(lrn.module.keys()) and joined[0] in view["modules"]
+        # Runners also hold the env-started newcomers' placeholder (no learner twin).
+        assert view["modules"] == sorted([*lrn.module.keys(), "__newcomer__"])
+        assert joined[0] in view["modules"]
         for m, ws in view["weights"].items():            # the learner's weights at that time
             for k, w in ws.items():
                 np.testing.assert_array_equal(w, learner_weights[m][k])

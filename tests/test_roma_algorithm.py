@@ -212,7 +212,10 @@ def test_remote_env_runner_gets_every_module_including_shared(ray_session, algo)
 
         remote = algo.env_runner_group.foreach_env_runner(runner_state,
                                                           local_env_runner=False)[0]
-        assert set(remote) == set(learner_state)                   # __shared__ included
+        # __shared__ included; RoMA's runners also hold the newcomer placeholder (empty).
+        placeholder = {"__newcomer__"} if algo.config.takes_env_started_joins else set()
+        assert set(remote) == set(learner_state) | placeholder
+        assert all(not remote[m] for m in placeholder)
         for mid, state in learner_state.items():
             assert set(remote[mid]) == set(state)                  # inference-only keys
             for k, v in state.items():

@@ -50,6 +50,8 @@ class MAACConfig(RoMAConfig):
     ``gumbel_temperature`` do not apply."""
 
     TRAINING_DEFAULTS = {**ROMA_DEFAULTS, **MAAC_DEFAULTS}
+    #: Per-agent policies: no type-agnostic placeholder for env-started joins.
+    takes_env_started_joins = False
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or MAAC)

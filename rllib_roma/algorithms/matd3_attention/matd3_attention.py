@@ -35,6 +35,8 @@ class MATD3AttentionConfig(RoMAConfig):
     learns from its own policy term)."""
 
     per_agent_encoders = True
+    #: Own encoders per agent: no type-agnostic placeholder for env-started joins.
+    takes_env_started_joins = False
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or MATD3Attention)
