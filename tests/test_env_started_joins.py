@@ -76,6 +76,20 @@ def test_schedule_entries_by_env_stay_in_the_env():
     assert cfg.env_config["schedule"] == [schedule[1]]         # each env copy this one
 
 
+@pytest.mark.parametrize("algo", ["MATD3Attention", "MAAC"])
+@pytest.mark.parametrize("env_config", [
+    {"arrival_prob": 0.2},
+    {"schedule": [{"at_episode": 1, "join": {"red": 1}, "by": "env"}]},
+], ids=["arrival_prob", "schedule_by_env"])
+def test_the_baselines_refuse_env_started_joins_at_once(algo, env_config):
+    import rllib_roma
+
+    cfg = getattr(rllib_roma, f"{algo}Config")().environment(
+        "finding_home", env_config={**FH, **env_config})
+    with pytest.raises(ValueError, match=rf"{algo} takes no joins that the env starts"):
+        cfg.validate()
+
+
 # ---------------------------------------------------------------------------- the placeholder
 def test_the_placeholder_acts_like_a_zero_embedding_and_uniform_selectors(ray_session):
     """Type-agnostic: the newcomer's rows go through the shared layers with its slot's

@@ -352,11 +352,19 @@ class RoMAConfig(AlgorithmConfig):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; allowed: "
                                  f"{list(allowed)}")
-        # The env's own schedule would add agents inside the env runners, before their
-        # modules exist there (RLlib: bare AssertionError, multi_agent_episode.py:520):
-        # the algorithm takes it over and applies it from the driver.
-        # Entries with "by": "env" stay in the env (env-started joins and leaves).
+        # The env's schedule is taken over and applied from the driver (modules first,
+        # `at_episode` counting the algorithm's episodes); entries with "by": "env" stay
+        # in each env copy: env-started joins, which the placeholder serves until the
+        # driver adopts them (`DynamicAgents.adopt`).
         env_config = dict(self.env_config or {})
+        if not self.takes_env_started_joins and (
+                env_config.get("arrival_prob") or split_by_applier(
+                    env_config.get("schedule"))[1]):
+            raise ValueError(
+                f"{type(self).__name__[:-len('Config')]} takes no joins that the env starts "
+                "(arrival_prob > 0, schedule entries with by='env'): its per-agent parts "
+                "have no type-agnostic placeholder; use RoMA, or joins the algorithm starts "
+                "(add_agents, schedule entries without 'by')")
         if "schedule" in env_config:
             self.make_probe_env()                 # the env validates the schedule
             ours, envs_own = split_by_applier(env_config.pop("schedule"))
