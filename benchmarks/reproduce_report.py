@@ -212,18 +212,36 @@ def table1_summary(entry: dict) -> dict:
 
 
 def verdict_table1(t: dict) -> tuple[str, str]:
+    """The paper's two claims: at the first stage RoMA's side wins by a large margin both
+    ways round, and by the last stage the margin has closed (Table I: RoMA's predators on
+    scratch prey 10.11 / 8.89 / 2.35 touches at 10k, 0.97 / 1.00 / 1.35 at 100k, against
+    0.05 / 0.05 / 0.31 and 0.31 / 0.42 / 0.32 the other way round). "reproduced" needs
+    both; the early margin alone is "partially"."""
     sizes = sorted(t)
-    first = str(min(int(k) for k in t[sizes[0]]))
-    a = [t[s][first][CROSS[0]]["median"] for s in sizes]
-    b = [t[s][first][CROSS[1]]["median"] for s in sizes]
+    stages = sorted(int(k) for k in t[sizes[0]])
+    first, last = str(stages[0]), str(stages[-1])
+
+    def gap(st):
+        return ([t[s][st][CROSS[0]]["median"] for s in sizes],
+                [t[s][st][CROSS[1]]["median"] for s in sizes])
+
+    (a, b), (a_end, b_end) = gap(first), gap(last)
+    fmt = " / ".join
     why = (f"at {first} episodes after the join ({', '.join(sizes)}): RoMA's predators vs "
-           f"scratch prey {' / '.join(f'{x:.2f}' for x in a)} touches, scratch predators vs "
-           f"RoMA's prey {' / '.join(f'{x:.2f}' for x in b)} (paper at 10k: 10.11 / 8.89 / "
-           "2.35 vs 0.05 / 0.05 / 0.31).")
-    if all(x >= 2 * y and x >= y + 0.5 for x, y in zip(a, b, strict=True)):
+           f"scratch prey {fmt(f'{x:.2f}' for x in a)} touches, scratch predators vs "
+           f"RoMA's prey {fmt(f'{x:.2f}' for x in b)} (paper at 10k: 10.11 / 8.89 / "
+           f"2.35 vs 0.05 / 0.05 / 0.31); at {last}: {fmt(f'{x:.2f}' for x in a_end)} vs "
+           f"{fmt(f'{x:.2f}' for x in b_end)} (paper at 100k: 0.97 / 1.00 / 1.35 vs "
+           "0.31 / 0.42 / 0.32).")
+    early = all(x >= 2 * y and x >= y + 0.5 for x, y in zip(a, b, strict=True))
+    closes = all(x_end - y_end <= 0.5 * (x - y) for x, y, x_end, y_end
+                 in zip(a, b, a_end, b_end, strict=True))
+    if early and closes:
         return "reproduced", why
+    if early:
+        return "partially", why + " The early margin holds; the gap does not close."
     if all(x > y for x, y in zip(a, b, strict=True)):
-        return "partially", why
+        return "partially", why + " RoMA's side wins early, by less than 2x."
     return "not_reproduced", why
 
 

@@ -118,3 +118,21 @@ def test_few_shot_fine_tune_reuses_few_shot_only_before_fine_tuning_starts():
     assert reproduce.same_as_few_shot(e, "3g3r", 0)["same_as"] == "few_shot"
     assert reproduce.same_as_few_shot(e, "3g3r", 1) is None      # fine-tuning began at 1000
     assert reproduce.same_as_few_shot(e, "3g3r", 2) is None      # never reached it
+
+
+def table1(stages):
+    """{stage: (RoMA's predators vs scratch prey, scratch predators vs RoMA's prey)},
+    the same at every size."""
+    cell = {str(st): {report.CROSS[0]: {"median": a}, report.CROSS[1]: {"median": b}}
+            for st, (a, b) in stages.items()}
+    return {size: cell for size in ("4v1", "5v1", "6v1")}
+
+
+@pytest.mark.parametrize("stages, verdict", [
+    ({200: (10.1, 0.05), 2000: (0.97, 0.31)}, "reproduced"),      # the paper's Table I
+    ({200: (2.08, 0.33), 2000: (5.18, 0.56)}, "partially"),       # early margin, no closing
+    ({200: (0.6, 0.4), 2000: (0.5, 0.4)}, "partially"),           # wins early, by < 2x
+    ({200: (0.3, 0.5), 2000: (0.3, 0.3)}, "not_reproduced"),      # scratch wins early
+])
+def test_table1_verdict_needs_the_early_margin_and_the_gap_closing(stages, verdict):
+    assert report.verdict_table1(table1(stages))[0] == verdict
