@@ -29,6 +29,7 @@ import argparse
 import json
 import math
 import os
+import subprocess
 import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -37,6 +38,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from reproduce_report import finish, markdown  # noqa: E402
+from run_checkpoint import STOPPED_RC  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
 from worker_process import run_worker  # noqa: E402
 
@@ -147,6 +149,7 @@ class Driver:
             "--eval-every", args.eval_every, "--eval-episodes", args.eval_episodes,
             "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
             "--leave-min-episodes", args.leave_min_episodes,
+            "--checkpoint-minutes", args.checkpoint_minutes,
             "--pp-stages", *args.pp_stages)]
         self.settings = {k: getattr(args, k) for k in (
             "eval_every", "eval_episodes", "confirm_episodes", "num_envs", "roma_cap",
@@ -240,8 +243,15 @@ class Driver:
         else:
             targets = self.doc["targets"][str(seed)]
             kind = "leave" if EXPERIMENTS[name]["kind"] == "leave" else "join"
-            result = self.run(kind, method, seed, size,
-                              targets[f"{kind}_target"], cap)
+            try:
+                result = self.run(kind, method, seed, size,
+                                  targets[f"{kind}_target"], cap)
+            except subprocess.CalledProcessError as e:
+                if e.returncode != STOPPED_RC:
+                    raise
+                print(f"[{name}] {size} {method} seed {seed}: stopped and saved; the same "
+                      "command continues it", flush=True)
+                return
         with self.lock:
             runs[str(seed)] = result if same else {**result,
                                                    "command": self.doc.get("command")}
@@ -303,6 +313,10 @@ def main(argv=None):
                         "paper's 10k / 50k / 100k, scaled by our pretraining: 6000 vs 300k "
                         "episodes gives 200 / 1000 / 2000)")
     p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--checkpoint-minutes", type=float, default=30,
+                   help="a join run saves itself this often (and on SIGTERM) and a later "
+                        "command continues it (benchmarks/run_checkpoint.py); 0: only on "
+                        "SIGTERM")
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--summarize-only", action="store_true")

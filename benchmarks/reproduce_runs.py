@@ -21,6 +21,7 @@ import time
 import numpy as np
 from model_probes import frozen_digest, selectors
 from pretrain_2g2r import FH_2G2R, PP_3V1, PRETRAINED, SETTINGS, model_config, weights_path
+from run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
 
 EVAL_SEED = 10_000
 CONFIRM_SEED = 20_000
@@ -91,7 +92,8 @@ def scratch(size: str, seed: int, num_envs: int, cap: int):
     steps = min(SCRATCH_EXPLORATION_STEPS, cap * EPISODE_STEPS // 2)
     return (RoMAConfig().environment("finding_home", env_config=fh_config(size))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .training(exploration_timesteps=steps).debugging(seed=seed)).build_algo()
+            .training(exploration_timesteps=steps, checkpoint_replay=True)
+            .debugging(seed=seed)).build_algo()
 
 
 def newcomers_of(algo) -> list[str]:
@@ -139,39 +141,56 @@ class Measure:
 
 
 def run_to_target(algo, measure, key: str, target: float, cap: int, args, label: str,
-                  min_episodes: int = 0) -> dict:
-    start = algo.dynamic_agents.episodes
-    curve, reached, train_s, t0, next_eval = [], None, 0.0, time.perf_counter(), 0
+                  min_episodes: int = 0, checkpoint: RunCheckpoint | None = None,
+                  loop: dict | None = None) -> dict:
+    """Trains, evaluating every ``eval_every`` episodes, until a confirmed point reaches
+    ``target`` (and ``min_episodes`` are done) or ``cap``. ``loop``: the state of a stopped
+    run to continue (`run_checkpoint.py`; or only the caller's own keys, kept with it),
+    saved with the algorithm on SIGTERM and every ``--checkpoint-minutes``."""
+    loop = {"start": algo.dynamic_agents.episodes, "curve": [], "reached": None,
+            "at_target": None, "train_seconds": 0.0, "seconds": 0.0, "next_eval": 0,
+            "resumed_at": [], **(loop or {})}
+    if loop["curve"]:
+        loop["resumed_at"].append(algo.dynamic_agents.episodes - loop["start"])
+    curve, t0 = loop["curve"], time.perf_counter() - loop["seconds"]
     while True:
-        done = algo.dynamic_agents.episodes - start
-        if done >= next_eval:
+        done = loop["done"] = algo.dynamic_agents.episodes - loop["start"]
+        if done >= loop["next_eval"]:
             point = {"episodes": done, **measure(args.eval_episodes, EVAL_SEED),
-                     "phase": algo.dynamic_agents.phase, "train_seconds": round(train_s, 1),
+                     "phase": algo.dynamic_agents.phase,
+                     "train_seconds": round(loop["train_seconds"], 1),
                      "seconds": round(time.perf_counter() - t0, 1)}
-            if reached is None and point[key] >= target:
+            if loop["reached"] is None and point[key] >= target:
                 confirm = measure(args.confirm_episodes, CONFIRM_SEED)
                 point["confirm"] = {k: confirm[k] for k in (key, "team_score")}
                 if confirm[key] >= target:
-                    reached, at_target = done, {**point, "measure": confirm}
+                    loop["reached"], loop["at_target"] = done, {**point, "measure": confirm}
             curve.append(point)
             print(f"[{label}] episodes {done:5d} {point['phase']:10s} {key} {point[key]:6.3f}"
                   f" (target {target:.3f}) team score {point['team_score']:6.3f}"
                   + (f" confirmed {point['confirm'][key]:.3f}" if "confirm" in point else ""),
                   flush=True)
-            next_eval += args.eval_every
-            if (reached is not None and done >= min_episodes) or done >= cap:
+            loop["next_eval"] += args.eval_every
+            if (loop["reached"] is not None and done >= min_episodes) or done >= cap:
                 break
+        if checkpoint is not None and checkpoint.due():
+            loop["seconds"] = time.perf_counter() - t0
+            checkpoint.save(algo, loop)
+            if checkpoint.stop.flag:
+                raise SystemExit(STOPPED_RC)
         t = time.perf_counter()
         algo.train()
-        train_s += time.perf_counter() - t
+        loop["train_seconds"] += time.perf_counter() - t
     final = measure(args.confirm_episodes, CONFIRM_SEED)
+    reached, at_target = loop["reached"], loop["at_target"]
     return {"curve": curve, "target": target, "key": key, "cap": cap,
             "episodes_to_target": reached, "capped": reached is None,
             "train_seconds_to_target": at_target["train_seconds"] if reached is not None
             else None,
             "seconds_to_target": at_target["seconds"] if reached is not None else None,
-            "episodes": curve[-1]["episodes"], "train_seconds": round(train_s, 1),
-            "wall_seconds": round(time.perf_counter() - t0, 1), "final": final}
+            "episodes": curve[-1]["episodes"], "train_seconds": round(loop["train_seconds"], 1),
+            "wall_seconds": round(time.perf_counter() - t0, 1), "final": final,
+            **({"resumed_at_episodes": loop["resumed_at"]} if loop["resumed_at"] else {})}
 
 
 # ---------------------------------------------------------------------------- runs
@@ -190,27 +209,47 @@ def old_agent_level(seed: int, args) -> dict:
 def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
     model, dynamic = JOIN_METHODS[method]
     g, r = team_sizes(size)
-    if model is None:
-        algo = scratch(size, seed, args.num_envs, cap)
+    checkpoint = RunCheckpoint(run_key("join", method, size, seed, target, cap),
+                               args.checkpoint_minutes)
+    if checkpoint.exists():
+        algo, loop = checkpoint.load(algo_class(model))
+        print(f"[{method} {size} seed {seed}] continues its stopped run at episode "
+              f"{loop['done']}", flush=True)
     else:
-        if dynamic.get("adaptation_mode") == "few_shot":
-            dynamic = {**dynamic, "few_shot_episodes": cap}
-        algo = pretrained(model, seed, args.num_envs, dynamic)
-        before = frozen_digest(algo, ())
-        algo.add_agents("green", g - FH_2G2R["num_green"])
-        algo.add_agents("red", r - FH_2G2R["num_red"])
-    newcomers = newcomers_of(algo)
+        if model is None:
+            algo = scratch(size, seed, args.num_envs, cap)
+            before = None
+        else:
+            if dynamic.get("adaptation_mode") == "few_shot":
+                dynamic = {**dynamic, "few_shot_episodes": cap}
+            algo = pretrained(model, seed, args.num_envs, dynamic,
+                              training={"checkpoint_replay": True})
+            before = frozen_digest(algo, ())
+            algo.add_agents("green", g - FH_2G2R["num_green"])
+            algo.add_agents("red", r - FH_2G2R["num_red"])
+        loop = {"newcomers": newcomers_of(algo), "frozen_digest_before": before}
+    newcomers = loop["newcomers"]
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers), "newcomer_score",
-                            target, cap, args, f"{method} {size} seed {seed}")
+                            target, cap, args, f"{method} {size} seed {seed}",
+                            checkpoint=checkpoint, loop=loop)
         out["newcomers"] = newcomers
         if model is not None and model.startswith("RoMA"):
             out["selectors"] = selectors(algo)
         if dynamic.get("adaptation_mode") == "few_shot":
-            out["frozen_bitwise_unchanged"] = frozen_digest(algo, newcomers) == before
+            out["frozen_bitwise_unchanged"] = \
+                frozen_digest(algo, newcomers) == loop["frozen_digest_before"]
+        checkpoint.remove()
         return out
     finally:
         algo.stop()
+
+
+def algo_class(model: str | None):
+    """The algorithm class of a join method's model (None: scratch, RoMA)."""
+    from rllib_roma import RoMA
+
+    return RoMA if model is None else model_config(model).algo_class
 
 
 def leave_run(method: str, seed: int, target: float, cap: int, args) -> dict:

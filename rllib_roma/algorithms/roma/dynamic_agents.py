@@ -71,7 +71,7 @@ def initial_members(env) -> list[str]:
     """Who plays at the start: the env's ``members`` if it keeps a roster (the bundled
     envs, ``env_config["members"]`` included), else the agents of its first reset."""
     if getattr(env, "members", None) is not None:
-        return list(env.members)
+        return [a for a in env.possible_agents if a in env.members]   # slot order, not a set's
     obs, _ = env.reset(seed=0)
     return [a for a in env.possible_agents if a in obs]
 

@@ -251,10 +251,16 @@ class RoMAConfig(AlgorithmConfig):
 
     def initial_agent_ids(self, env=None) -> list[str]:
         """The agents with a module from the start: the env's roster before any reset
-        (`initial_members`; a reset could already bring an env-started arrival)."""
+        (`initial_members`; a reset could already bring an env-started arrival). In slot
+        order: modules are built, and the baselines' encoders rebuilt on a join, in this
+        order from the seeded torch RNG, and a set's order changes with PYTHONHASHSEED."""
+        env = env or self.make_probe_env()
         if self.is_multi_agent and self.policies:
-            return [p for p in self.policies if p not in NOT_AN_AGENT]
-        return initial_members(env or self.make_probe_env())
+            ids = [p for p in self.policies if p not in NOT_AN_AGENT]
+        else:
+            ids = initial_members(env)
+        slot = {a: i for i, a in enumerate(env.possible_agents)}
+        return sorted(ids, key=lambda a: slot.get(a, len(slot)))
 
     @property
     def overlaps_sampling(self) -> bool:
@@ -322,7 +328,7 @@ class RoMAConfig(AlgorithmConfig):
                 "only with .environment(normalize_actions=True) (the default)")
         if not self.is_multi_agent:
             agents = self.initial_agent_ids(probe)
-            self.multi_agent(policies=set(agents) | {SHARED_MODULE_ID},
+            self.multi_agent(policies=[SHARED_MODULE_ID, *agents],      # ordered, see above
                              policy_mapping_fn=map_agent_to_own_module,
                              policies_to_train=None)
         super().validate()
