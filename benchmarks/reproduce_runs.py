@@ -14,6 +14,7 @@ or at its cap. The confirming measure is also the run's final figure.
 
 from __future__ import annotations
 
+import json
 import pickle
 import re
 import time
@@ -234,6 +235,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
                             target, cap, args, f"{method} {size} seed {seed}",
                             checkpoint=checkpoint, loop=loop)
         out["newcomers"] = newcomers
+        # The roster's events (the start search's choices and returns, phase changes).
+        out["events"] = json.loads(json.dumps(algo.dynamic_agents.events, default=str))
         if model is not None and model.startswith("RoMA"):
             out["selectors"] = selectors(algo)
         if dynamic.get("adaptation_mode") == "few_shot":
