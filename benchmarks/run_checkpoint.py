@@ -3,7 +3,8 @@
 Why: a session's processes are killed at its end, and some runs (Fig. 5's MATD3 + Attention
 at 8g8r, capped at 10x Few-Shot's episodes) last longer than one session. A worker saves
 its algorithm (an RLlib checkpoint with the replay: ``checkpoint_replay=True``, so that the
-continuation trains on the same data; a seeded resume is exact, `tests/test_resume.py`) and
+continuation trains on the same data; RoMA's own resume is exact in `tests/test_resume.py`,
+not checked for this benchmark's runs, which evaluate between iterations) and
 its loop state (curve so far, seconds so far) when it gets SIGTERM, and every
 ``--checkpoint-minutes``. The next worker with the same run key (method, size, seed,
 target, cap) finds it and goes on. The folder is gitignored and removed when the run ends.
