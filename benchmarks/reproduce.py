@@ -259,11 +259,14 @@ class Driver:
 
     def experiments(self, names):
         """The targets, then every RoMA run of ``names`` (Few-Shot before Few-Shot +
-        Fine-Tune, which may be its run), then the others (their cap needs RoMA's)."""
+        Fine-Tune, which may be its run), then the others (their cap needs RoMA's), the
+        smallest cap first: a session that ends mid-experiment has the most runs in, and a
+        seed whose RoMA run was capped (no ratio; cap 10× that cap) runs last."""
         if any(EXPERIMENTS[n]["kind"] in ("join", "leave") for n in names):
             self.targets()
         for stage in ("roma", "others"):
             jobs = [j for n in names for j in self.jobs(n, stage)]
+            jobs.sort(key=lambda job: job[4] or 0)          # stable: Table I's keep order
             self.pool_map(self.one, [j for j in jobs if j[2] != "few_shot_fine_tune"])
             self.pool_map(self.one, [j for j in jobs if j[2] == "few_shot_fine_tune"])
             self.save()

@@ -136,3 +136,28 @@ def table1(stages):
 ])
 def test_table1_verdict_needs_the_early_margin_and_the_gap_closing(stages, verdict):
     assert report.verdict_table1(table1(stages))[0] == verdict
+
+
+def test_the_others_run_smallest_cap_first_and_a_seed_with_capped_roma_last(tmp_path,
+                                                                           monkeypatch):
+    """Fig. 5's baselines span sessions: the driver starts the run with the smallest cap
+    first, so a seed whose Few-Shot was capped (cap 10x that cap) comes last."""
+    few_shot = {"5g5r": {"0": run(500), "1": run(252)},
+                "8g8r": {"0": run(None, cap=3000), "1": run(552)}}
+    doc = {"targets": {s: {"join_target": 0.6} for s in ("0", "1")},
+           "experiments": {"fig5": {"name": "fig5", "runs": {
+               size: {"few_shot": runs} for size, runs in few_shot.items()}}}}
+    path = tmp_path / "reproduction.json"
+    path.write_text(reproduce.json.dumps(doc))
+    args = SimpleNamespace(
+        seeds=[0, 1], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+        leave_min_episodes=500, checkpoint_minutes=30, pp_stages=[200], roma_cap=3000,
+        min_cap=2000, parallel=1)
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "fig5", {
+        "kind": "join", "sizes": ["5g5r", "8g8r"], "roma": ["few_shot"],
+        "others": ["matd3_attention"]})
+    started = []
+    monkeypatch.setattr(reproduce.Driver, "one", lambda self, job: started.append(job))
+    reproduce.Driver(args, path).experiments(["fig5"])
+    assert [(size, seed, cap) for _, size, _, seed, cap in started] == [
+        ("5g5r", 1, 2550), ("5g5r", 0, 5000), ("8g8r", 1, 5550), ("8g8r", 0, 30000)]
