@@ -51,6 +51,40 @@ def _median_range(values) -> dict:
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
 
 
+#: Methods whose old agents keep their weights frozen for the whole run (a few-shot phase).
+FROZEN_OLD_AGENTS = ("few_shot", "no_embedding", "no_ensemble_heads")
+#: A relative fall of the old agents' return with random newcomers that the notes report.
+DRIFT_REPORTED = 0.05
+
+
+def old_agents_drift(run) -> float | None:
+    """The largest relative fall, below its value at the join, of the team return with the
+    newcomers acting at random (the old agents on their greedy policy) over the run's
+    curve; None without such a reference. With the old agents' weights bitwise frozen the
+    reference can move only through their inputs: each newcomer's ID embedding sits on its
+    token in every old agent's observation. So a fall says the newcomers' training changed
+    how the frozen old agents act."""
+    ref = [p["newcomer_returns"]["random"] for p in run.get("curve", [])
+           if "newcomer_returns" in p]
+    if len(ref) < 2 or ref[0] == 0:
+        return None
+    return max(0.0, max((ref[0] - r) / abs(ref[0]) for r in ref))
+
+
+def drift_note(by_method: dict) -> str | None:
+    """One line naming the frozen-old-agent runs whose reference fell by more than
+    `DRIFT_REPORTED`, or None."""
+    hits = [f"{LABELS.get(m, m)} seed {s} (−{d:.0%})" for m in FROZEN_OLD_AGENTS
+            for s, run in sorted(by_method.get(m, {}).items())
+            if (d := old_agents_drift(run)) is not None and d > DRIFT_REPORTED]
+    if not hits:
+        return None
+    return ("The old agents' return with random newcomers fell by more than "
+            f"{DRIFT_REPORTED:.0%} below its value at the join in: " + ", ".join(hits)
+            + ". Their weights are frozen there, so the newcomers' ID embeddings on their "
+            "tokens changed how the old agents act.")
+
+
 def method_summary(runs: dict) -> dict:
     eps = {s: _episodes(r) for s, r in runs.items()}
     secs = [r["train_seconds_to_target"] if r["train_seconds_to_target"] is not None
@@ -67,6 +101,7 @@ def method_summary(runs: dict) -> dict:
         "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
         "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
         "same_as": sorted({r["same_as"] for r in runs.values() if r.get("same_as")}),
+        "old_agents_drift": {s: old_agents_drift(r) for s, r in runs.items()},
     }
 
 
@@ -529,6 +564,9 @@ def markdown(doc: dict) -> str:
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
                         f"{_fmt_ratio(r) if r else '—'} |")
+                note = drift_note(entry["runs"].get(size, {}))
+                if note:
+                    lines += ["", note]
         elif entry["spec"]["kind"] == "pp":
             for size, t in res.items():
                 for st, row in t.items():

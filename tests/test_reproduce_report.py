@@ -161,3 +161,31 @@ def test_the_others_run_smallest_cap_first_and_a_seed_with_capped_roma_last(tmp_
     reproduce.Driver(args, path).experiments(["fig5"])
     assert [(size, seed, cap) for _, size, _, seed, cap in started] == [
         ("5g5r", 1, 2550), ("5g5r", 0, 5000), ("8g8r", 1, 5550), ("8g8r", 0, 30000)]
+
+
+def with_reference(episodes, randoms, **kw):
+    """A run whose curve holds the team return with random newcomers at each point."""
+    r = run(episodes, **kw)
+    r["curve"] = [{"episodes": 50 * i, "newcomer_returns": {"random": x}}
+                  for i, x in enumerate(randoms)]
+    return r
+
+
+def test_old_agents_drift_is_the_largest_fall_of_the_random_newcomer_reference():
+    assert report.old_agents_drift(with_reference(552, [-400, -390, -404])) == \
+        pytest.approx(0.01)
+    assert report.old_agents_drift(with_reference(None, [-400, -420, -560, -550])) == \
+        pytest.approx(0.4)
+    assert report.old_agents_drift(with_reference(552, [-400, -300])) == 0.0  # rose
+    assert report.old_agents_drift(run(552)) is None                         # no curve
+
+
+def test_drift_note_names_only_frozen_runs_whose_reference_fell():
+    by_method = {"few_shot": {"0": with_reference(None, [-400, -560]),
+                              "1": with_reference(552, [-400, -404])},
+                 # a baseline's old agents train: their reference moves by design
+                 "matd3_attention": {"0": with_reference(1000, [-400, -800])}}
+    note = report.drift_note(by_method)
+    assert "Few-Shot seed 0 (−40%)" in note
+    assert "seed 1" not in note and "MATD3" not in note
+    assert report.drift_note({"few_shot": {"1": by_method["few_shot"]["1"]}}) is None
