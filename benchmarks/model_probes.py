@@ -28,6 +28,29 @@ def selectors(algo) -> dict | None:
                 for a in m.agent_module_ids()}
 
 
+def embedding_distances(module, newcomers) -> dict | None:
+    """How far each newcomer's policy ID embedding sits from the old agents': {newcomer:
+    distance to the nearest old agent's}, and "old_agents": the smallest distance between
+    two old agents (the scale a trained embedding keeps). The embedding is also the
+    newcomer's token embedding in every old agent's observation, so a newcomer far
+    outside the old agents' range feeds the frozen old policies an input they never saw.
+    None for a model without embeddings."""
+    import torch
+
+    if not hasattr(module, "agent_module_ids"):          # MAAC: not RoMA's module
+        return None
+    old = [a for a in module.agent_module_ids() if a not in newcomers]
+    if not old or not hasattr(module[old[0]], "policy_embedding"):
+        return None
+    with torch.no_grad():
+        emb = {a: module[a].policy_embedding.detach() for a in module.agent_module_ids()}
+        nearest = {a: min(float(torch.dist(emb[a], emb[b])) for b in old)
+                   for a in newcomers if a in emb}
+        pairs = [float(torch.dist(emb[a], emb[b])) for i, a in enumerate(old)
+                 for b in old[i + 1:]]
+    return {**nearest, "old_agents": min(pairs) if pairs else None}
+
+
 def frozen_digest(algo, newcomers) -> str:
     """Hash of every parameter and buffer except the newcomers' (and the update
     counter, which is bookkeeping): equal before and after = bitwise frozen."""

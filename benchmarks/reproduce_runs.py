@@ -20,7 +20,7 @@ import re
 import time
 
 import numpy as np
-from model_probes import frozen_digest, selectors
+from model_probes import embedding_distances, frozen_digest, selectors
 from pretrain_2g2r import FH_2G2R, PP_3V1, PRETRAINED, SETTINGS, model_config, weights_path
 from run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
 
@@ -134,6 +134,9 @@ class Measure:
                                 episodes=episodes, seed=seed)
             team = ns["returns"]["module"]
             out = {"newcomer_score": ns["score"], "newcomer_returns": ns["returns"]}
+            distances = embedding_distances(module, self.newcomers)
+            if distances is not None:
+                out["embedding_distances"] = distances
         else:
             team = float(np.mean(play_episodes(module, "finding_home", env_config, episodes,
                                                seed)["team_return"]["green"]))
