@@ -14,6 +14,7 @@ or at its cap. The confirming measure is also the run's final figure.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import re
@@ -83,6 +84,14 @@ def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
             .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
     algo.load_module_weights(pickle.loads(path.read_bytes()))
     return algo
+
+
+def model_file(model: str, seed: int, env: str = "finding_home") -> dict:
+    """Which weights file a run started from, by content: the files are regenerated on a
+    fresh machine, and one pretrained before modules were built in slot order (see the
+    CHANGELOG) differs from its regenerated twin."""
+    path = weights_path(seed, algo=model, setting=SETTINGS[env][0])
+    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
 def scratch(size: str, seed: int, num_envs: int, cap: int):
@@ -231,13 +240,16 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             before = frozen_digest(algo, ())
             algo.add_agents("green", g - FH_2G2R["num_green"])
             algo.add_agents("red", r - FH_2G2R["num_red"])
-        loop = {"newcomers": newcomers_of(algo), "frozen_digest_before": before}
+        loop = {"newcomers": newcomers_of(algo), "frozen_digest_before": before,
+                "pretrained_model": None if model is None else model_file(model, seed)}
     newcomers = loop["newcomers"]
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers), "newcomer_score",
                             target, cap, args, f"{method} {size} seed {seed}",
                             checkpoint=checkpoint, loop=loop)
         out["newcomers"] = newcomers
+        if loop.get("pretrained_model"):
+            out["pretrained_model"] = loop["pretrained_model"]
         # The roster's events (the start search's choices and returns, phase changes).
         out["events"] = json.loads(json.dumps(algo.dynamic_agents.events, default=str))
         if model is not None and model.startswith("RoMA"):
