@@ -406,6 +406,18 @@ def plot_fig5(table: dict, out_dir: Path) -> None:
                     yerr=[[v["median"] - v["min"] for v in st],
                           [v["max"] - v["median"] for v in st]],
                     marker="o", capsize=3, c=COLOURS[m], label=LABELS[m])
+        rows = [table[s]["methods"][m] for s in sizes if m in table[s]["methods"]]
+        for xi, row in zip(x, rows, strict=True):
+            seeds = len(row["episodes_to_target"])
+            if row["median_is_lower_bound"]:      # a capped run sets the median
+                ax.plot(xi, row["episodes_to_target_median"]["median"], marker="^",
+                        ms=11, mfc="none", c=COLOURS[m])
+            if seeds < max(len(r["episodes_to_target"]) for r in rows):
+                ax.annotate(f"{seeds} seed{'s' if seeds > 1 else ''}",
+                            (xi, row["episodes_to_target_median"]["median"]),
+                            textcoords="offset points", xytext=(6, -12), fontsize=7,
+                            c=COLOURS[m])
+    ax.set_title("△: a lower bound (capped runs set the median)", fontsize=8)
     ax.set_xlabel("agents per team after the join (from 2g2r)")
     ax.set_ylabel("episodes to the newcomer target (median, min–max)")
     ax.set_yscale("log")
