@@ -71,12 +71,12 @@ def old_agents_drift(run) -> float | None:
     return max(0.0, max((ref[0] - r) / abs(ref[0]) for r in ref))
 
 
-def drift_note(by_method: dict) -> str | None:
+def drift_note(methods: dict) -> str | None:
     """One line naming the frozen-old-agent runs whose reference fell by more than
-    `DRIFT_REPORTED`, or None."""
+    `DRIFT_REPORTED` (``methods``: `method_summary` per method), or None."""
     hits = [f"{LABELS.get(m, m)} seed {s} (−{d:.0%})" for m in FROZEN_OLD_AGENTS
-            for s, run in sorted(by_method.get(m, {}).items())
-            if (d := old_agents_drift(run)) is not None and d > DRIFT_REPORTED]
+            for s, d in sorted(methods.get(m, {}).get("old_agents_drift", {}).items())
+            if d is not None and d > DRIFT_REPORTED]
     if not hits:
         return None
     return ("The old agents' return with random newcomers fell by more than "
@@ -399,14 +399,14 @@ def plot_fig5(table: dict, out_dir: Path) -> None:
     sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in ("few_shot", "matd3_attention"):
-        x = [int(s.split("g")[0]) for s in sizes if m in table[s]["methods"]]
-        st = [table[s]["methods"][m]["episodes_to_target_median"] for s in sizes
-              if m in table[s]["methods"]]
+        have = [s for s in sizes if m in table[s]["methods"]]
+        x = [int(s.split("g")[0]) for s in have]
+        rows = [table[s]["methods"][m] for s in have]
+        st = [row["episodes_to_target_median"] for row in rows]
         ax.errorbar(x, [v["median"] for v in st],
                     yerr=[[v["median"] - v["min"] for v in st],
                           [v["max"] - v["median"] for v in st]],
                     marker="o", capsize=3, c=COLOURS[m], label=LABELS[m])
-        rows = [table[s]["methods"][m] for s in sizes if m in table[s]["methods"]]
         for xi, row in zip(x, rows, strict=True):
             seeds = len(row["episodes_to_target"])
             if row["median_is_lower_bound"]:      # a capped run sets the median
@@ -576,7 +576,7 @@ def markdown(doc: dict) -> str:
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
                         f"{_fmt_ratio(r) if r else '—'} |")
-                note = drift_note(entry["runs"].get(size, {}))
+                note = drift_note(t["methods"])
                 if note:
                     lines += ["", note]
         elif entry["spec"]["kind"] == "pp":

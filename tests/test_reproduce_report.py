@@ -185,7 +185,8 @@ def test_drift_note_names_only_frozen_runs_whose_reference_fell():
                               "1": with_reference(552, [-400, -404])},
                  # a baseline's old agents train: their reference moves by design
                  "matd3_attention": {"0": with_reference(1000, [-400, -800])}}
-    note = report.drift_note(by_method)
+    note = report.drift_note({m: report.method_summary(r) for m, r in by_method.items()})
     assert "Few-Shot seed 0 (−40%)" in note
     assert "seed 1" not in note and "MATD3" not in note
-    assert report.drift_note({"few_shot": {"1": by_method["few_shot"]["1"]}}) is None
+    assert report.drift_note(
+        {"few_shot": report.method_summary({"1": by_method["few_shot"]["1"]})}) is None
