@@ -32,13 +32,14 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from reproduce_report import finish, markdown  # noqa: E402
-from run_checkpoint import STOPPED_RC  # noqa: E402
+from run_checkpoint import INFLIGHT, STOPPED_RC, run_key  # noqa: E402
 from run_metadata import base_metadata  # noqa: E402
 from worker_process import run_worker  # noqa: E402
 
@@ -251,10 +252,35 @@ class Driver:
                     raise
                 print(f"[{name}] {size} {method} seed {seed}: stopped and saved; the same "
                       "command continues it", flush=True)
+                self.record_stopped(entry, size, method, seed, cap,
+                                    run_key(kind, method, size, seed,
+                                            targets[f"{kind}_target"], cap))
                 return
         with self.lock:
             runs[str(seed)] = result if same else {**result,
                                                    "command": self.doc.get("command")}
+            entry.get("stopped", {}).get(size, {}).get(method, {}).pop(str(seed), None)
+            self.save()
+
+    def record_stopped(self, entry, size, method, seed, cap, key):
+        """A run stopped before its target or cap (the session ended) goes into the
+        experiment's ``stopped`` record, not its ``runs``: it is still to run, and its
+        episodes so far are a lower bound set by the stop, not by the rule. The record is
+        read from the run's checkpoint (`run_checkpoint.py`), which a fresh checkout lacks;
+        the record is what survives."""
+        loop_file = INFLIGHT / key / "loop.json"
+        if not loop_file.exists():
+            return
+        loop = json.loads(loop_file.read_text())
+        with self.lock:
+            entry.setdefault("stopped", {}).setdefault(size, {}).setdefault(method, {})[
+                str(seed)] = {
+                "episodes": loop["done"], "train_seconds": round(loop["train_seconds"], 1),
+                "wall_seconds": round(loop["seconds"], 1), "cap": cap,
+                "curve": loop["curve"], "reached": loop["reached"],
+                "resumed_at_episodes": loop["resumed_at"],
+                "stopped_at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
+                "command": self.doc.get("command")}
             self.save()
 
     def experiments(self, names):

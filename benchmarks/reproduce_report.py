@@ -132,6 +132,41 @@ def ratios(runs_by_method: dict, base: str, eval_every: int) -> dict:
     return out
 
 
+def missing_runs(entry: dict, spec: dict) -> list[tuple[str, str, str]]:
+    """(size, method, seed) of the join or leave runs not in yet."""
+    return [(size, m, str(s)) for size in spec["sizes"] for m in spec["roma"] + spec["others"]
+            for s in entry["seeds"] if str(s) not in entry["runs"].get(size, {}).get(m, {})]
+
+
+def cannot_give_a_ratio(entry: dict, spec: dict, missing) -> bool:
+    """Whether every missing run is a baseline on a seed where RoMA's base method was
+    capped: such a seed has no ratio whatever the baseline does (`ratios`), so a verdict
+    made of ratio medians alone (Fig. 5's) is already fixed."""
+    base = spec["roma"][0]
+    return all(m != base and seed in entry["runs"].get(size, {}).get(base, {})
+               and entry["runs"][size][base][seed]["episodes_to_target"] is None
+               for size, m, seed in missing)
+
+
+#: Verdicts that read nothing but the ratio medians (see `cannot_give_a_ratio`).
+RATIO_ONLY_VERDICTS = ("fig5",)
+
+
+def stopped_note(entry: dict, size: str) -> str | None:
+    """One line naming the runs the session's end stopped (the driver's ``stopped``
+    record): still to run, their episodes so far a lower bound set by the stop."""
+    rows = entry.get("stopped", {}).get(size, {})
+    hits = [f"{LABELS.get(m, m)} seed {s} at episode {r['episodes']} of its cap {r['cap']}"
+            + (f" (best newcomer score {max(p['newcomer_score'] for p in r['curve']):.2f})"
+               if r["curve"] else "")
+            for m, by_seed in rows.items() for s, r in sorted(by_seed.items())]
+    if not hits:
+        return None
+    return ("Stopped by the end of a session before its target or cap, still to run: "
+            + "; ".join(hits) + ". Each figure is a lower bound set by the session, not by "
+            "the rule.")
+
+
 def completeness(entry: dict, spec: dict) -> tuple[int, int]:
     want = have = 0
     extra = ["cross:table1"] if spec["kind"] == "pp" else []
@@ -438,8 +473,8 @@ def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- finish
-def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
-    """Tables and verdicts into ``doc``; the PNGs into ``out_dir``."""
+def summarize(doc: dict, experiments: dict, out_dir: Path, plots: bool = True) -> None:
+    """Tables and verdicts into ``doc``; the PNGs into ``out_dir`` (unless not ``plots``)."""
     eval_every = doc["settings"]["eval_every"]
     for name, spec in experiments.items():            # Fig. 7 comes with its sources
         if spec["kind"] == "derived" and any(s in doc["experiments"] for s in spec["from"]):
@@ -492,12 +527,18 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
         have, want = completeness(entry, spec)
         entry["status"] = "complete" if have == want else f"incomplete: {have}/{want} runs"
         entry["verdict"], entry["why"] = None, None
-        if have == want:
+        fixed = name in RATIO_ONLY_VERDICTS and cannot_give_a_ratio(
+            entry, spec, missing_runs(entry, spec))
+        if have < want and fixed:
+            entry["status"] += (f" (the {want - have} missing are baselines on seeds where "
+                                f"{LABELS.get(base, base)} was capped: they cannot give a "
+                                "ratio, so the verdict stands)")
+        if have == want or fixed:
             entry["verdict"], entry["why"] = (
                 verdict_fig4a(table, spec["sizes"][0]) if paper_key == "fig4a"
                 else verdict_fig4b(table, entry["runs"]["2g1r"]) if paper_key == "fig4b"
                 else {"fig5": verdict_fig5, "fig6": verdict_fig6}[paper_key](table))
-        if entry["runs"]:
+        if entry["runs"] and plots:
             key = "team_score" if spec["kind"] == "leave" else "newcomer_score"
             plot_curves(entry, key, name, key.replace("_", " "), out_dir)
             if name == "fig5":
@@ -576,9 +617,9 @@ def markdown(doc: dict) -> str:
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
                         f"{_fmt_ratio(r) if r else '—'} |")
-                note = drift_note(t["methods"])
-                if note:
-                    lines += ["", note]
+                for note in (drift_note(t["methods"]), stopped_note(entry, size)):
+                    if note:
+                        lines += ["", note]
         elif entry["spec"]["kind"] == "pp":
             for size, t in res.items():
                 for st, row in t.items():

@@ -190,3 +190,83 @@ def test_drift_note_names_only_frozen_runs_whose_reference_fell():
     assert "seed 1" not in note and "MATD3" not in note
     assert report.drift_note(
         {"few_shot": report.method_summary({"1": by_method["few_shot"]["1"]})}) is None
+
+
+def test_a_run_stopped_by_the_session_is_recorded_apart_and_still_to_run(tmp_path,
+                                                                          monkeypatch):
+    """A worker that saved itself on SIGTERM (exit 75) leaves its episodes so far in the
+    experiment's ``stopped`` record (a fresh checkout loses the checkpoint), not in its
+    runs: the next command runs it again, and a finished run clears the record."""
+    doc = {"targets": {"0": {"join_target": 0.6}}, "command": "reproduce.py fig5",
+           "experiments": {"fig5": {"name": "fig5", "runs": {
+               "8g8r": {"few_shot": {"0": run(None, cap=3000)}}}}}}
+    path = tmp_path / "reproduction.json"
+    path.write_text(reproduce.json.dumps(doc))
+    args = SimpleNamespace(
+        seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+        leave_min_episodes=500, checkpoint_minutes=30, pp_stages=[200], roma_cap=3000,
+        min_cap=2000, parallel=1)
+    monkeypatch.setitem(reproduce.EXPERIMENTS, "fig5", {
+        "kind": "join", "sizes": ["8g8r"], "roma": ["few_shot"],
+        "others": ["matd3_attention"]})
+    monkeypatch.setattr(reproduce, "INFLIGHT", tmp_path / "inflight")
+    key = reproduce.run_key("join", "matd3_attention", "8g8r", 0, 0.6, 30000)
+    (tmp_path / "inflight" / key).mkdir(parents=True)
+    (tmp_path / "inflight" / key / "loop.json").write_text(reproduce.json.dumps({
+        "done": 2100, "train_seconds": 2500.0, "seconds": 2900.0, "reached": None,
+        "resumed_at": [], "curve": [{"episodes": 2100, "newcomer_score": 0.3}]}))
+
+    def stopped(self, *a, **kw):
+        raise reproduce.subprocess.CalledProcessError(reproduce.STOPPED_RC, "worker")
+
+    monkeypatch.setattr(reproduce.Driver, "run", stopped)
+    driver = reproduce.Driver(args, path)
+    driver.experiments(["fig5"])
+    saved = reproduce.json.loads(path.read_text())["experiments"]["fig5"]
+    record = saved["stopped"]["8g8r"]["matd3_attention"]["0"]
+    assert (record["episodes"], record["cap"], record["reached"]) == (2100, 30000, None)
+    assert "0" not in saved["runs"]["8g8r"]["matd3_attention"]
+    assert [j[2:] for j in driver.jobs("fig5", "others")] == [("matd3_attention", 0, 30000)]
+
+    monkeypatch.setattr(reproduce.Driver, "run", lambda self, *a, **kw: run(2400, cap=30000))
+    driver.experiments(["fig5"])
+    saved = reproduce.json.loads(path.read_text())["experiments"]["fig5"]
+    assert saved["runs"]["8g8r"]["matd3_attention"]["0"]["episodes_to_target"] == 2400
+    assert saved["stopped"]["8g8r"]["matd3_attention"] == {}
+
+
+def test_a_fig5_verdict_stands_only_when_the_missing_runs_cannot_give_a_ratio():
+    """The missing baselines on a seed where Few-Shot was capped give no ratio whatever
+    they do, so Fig. 5's verdict (ratio medians alone) is fixed; one missing where
+    Few-Shot reached its target leaves it open."""
+    spec = {"kind": "join", "sizes": ["5g5r", "8g8r"], "roma": ["few_shot"],
+            "others": ["matd3_attention"]}
+
+    def doc(matd3_8g8r):
+        return {"settings": {"eval_every": 50},
+                "targets": {s: {"join_target": 0.6} for s in ("0", "1")},
+                "experiments": {"fig5": {"name": "fig5", "seeds": [0, 1], "spec": spec,
+                                         "runs": {
+            "5g5r": {"few_shot": {"0": run(500), "1": run(400)},
+                     "matd3_attention": {"0": run(1250), "1": run(1000)}},
+            "8g8r": {"few_shot": {"0": run(None), "1": run(552)},
+                     "matd3_attention": matd3_8g8r}}}}}
+
+    fixed = doc({"1": run(1400)})                  # missing: seed 0, Few-Shot capped there
+    report.summarize(fixed, {"fig5": spec}, Path("/nonexistent"), plots=False)
+    assert fixed["experiments"]["fig5"]["verdict"] == "reproduced"   # 2.5x, then 2.5x
+    assert "cannot give a ratio" in fixed["experiments"]["fig5"]["status"]
+    open_ = doc({"0": run(4000)})                  # missing: seed 1, where Few-Shot reached
+    report.summarize(open_, {"fig5": spec}, Path("/nonexistent"), plots=False)
+    assert open_["experiments"]["fig5"]["verdict"] is None
+    assert open_["experiments"]["fig5"]["status"] == "incomplete: 7/8 runs"
+
+
+def test_the_tables_name_the_runs_a_session_stopped():
+    entry = {"stopped": {"8g8r": {"matd3_attention": {"0": {
+        "episodes": 2100, "cap": 30000, "curve": [{"newcomer_score": 0.31},
+                                                  {"newcomer_score": 0.12}]}}}}}
+    note = report.stopped_note(entry, "8g8r")
+    assert "MATD3 + Attention (transfer) seed 0 at episode 2100 of its cap 30000" in note
+    assert "best newcomer score 0.31" in note and "lower bound set by the session" in note
+    assert report.stopped_note(entry, "5g5r") is None
