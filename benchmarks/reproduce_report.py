@@ -46,6 +46,17 @@ def _episodes(run) -> tuple[float, bool]:
     return float(run["episodes_to_target"]), False
 
 
+def median_can_move(values, lower, upper) -> tuple[bool, bool]:
+    """(can rise, can fall): whether the median of ``values`` moves when the lower bounds
+    among them (``lower``: flags) go up without limit, or the upper bounds (``upper``; all
+    values are >= 0) go down to 0. Exact for odd and even counts alike."""
+    v = np.asarray(values, float)
+    med = np.median(v)
+    rise = np.median(np.where(lower, np.inf, v)) > med
+    fall = np.median(np.where(upper, 0.0, v)) < med
+    return bool(rise), bool(fall)
+
+
 def _median_range(values) -> dict:
     v = np.asarray(values, float)
     return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
@@ -94,62 +105,17 @@ def method_summary(runs: dict) -> dict:
         "episodes_to_target": {s: e for s, (e, _) in eps.items()},
         "capped": {s: lb for s, (_, lb) in eps.items()},
         "episodes_to_target_median": _median_range([e for e, _ in eps.values()]),
-        # A capped value at or below the median could lift it: then it is a lower bound.
-        "median_is_lower_bound": any(lb and e <= np.median([x for x, _ in eps.values()])
-                                     for e, lb in eps.values()),
+        # A capped value that could lift the median makes it a lower bound.
+        "median_is_lower_bound": median_can_move([e for e, _ in eps.values()],
+                                                 [lb for _, lb in eps.values()],
+                                                 [False] * len(eps))[0]
+        if eps else False,
         "train_seconds_to_target": _median_range(secs),
         "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
         "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
         "same_as": sorted({r["same_as"] for r in runs.values() if r.get("same_as")}),
         "old_agents_drift": {s: old_agents_drift(r) for s, r in runs.items()},
     }
-
-
-def ratios(runs_by_method: dict, base: str, eval_every: int) -> dict:
-    """method / base episodes to target, per seed. A lower bound where the method was
-    capped or the base reached its target at the join (then the evaluation interval
-    stands in for its episodes)."""
-    out = {}
-    for m, runs in runs_by_method.items():
-        if m == base:
-            continue
-        per_seed = {}
-        for s, r in runs.items():
-            if s not in runs_by_method.get(base, {}):
-                continue
-            e_m, lb_m = _episodes(r)
-            e_b, lb_b = _episodes(runs_by_method[base][s])
-            if lb_b:
-                per_seed[s] = {"ratio": None, "why": f"{base} did not reach the target"}
-                continue
-            per_seed[s] = {"ratio": e_m / max(e_b, eval_every),
-                           "lower_bound": lb_m or e_b == 0}
-        vals = [v["ratio"] for v in per_seed.values() if v["ratio"] is not None]
-        out[f"{m}/{base}"] = {"per_seed": per_seed,
-                              "median": float(np.median(vals)) if vals else None,
-                              "any_lower_bound": any(v.get("lower_bound")
-                                                     for v in per_seed.values())}
-    return out
-
-
-def missing_runs(entry: dict, spec: dict) -> list[tuple[str, str, str]]:
-    """(size, method, seed) of the join or leave runs not in yet."""
-    return [(size, m, str(s)) for size in spec["sizes"] for m in spec["roma"] + spec["others"]
-            for s in entry["seeds"] if str(s) not in entry["runs"].get(size, {}).get(m, {})]
-
-
-def cannot_give_a_ratio(entry: dict, spec: dict, missing) -> bool:
-    """Whether every missing run is a baseline on a seed where RoMA's base method was
-    capped: such a seed has no ratio whatever the baseline does (`ratios`), so a verdict
-    made of ratio medians alone (Fig. 5's) is already fixed."""
-    base = spec["roma"][0]
-    return all(m != base and seed in entry["runs"].get(size, {}).get(base, {})
-               and entry["runs"][size][base][seed]["episodes_to_target"] is None
-               for size, m, seed in missing)
-
-
-#: Verdicts that read nothing but the ratio medians (see `cannot_give_a_ratio`).
-RATIO_ONLY_VERDICTS = ("fig5",)
 
 
 def stopped_note(entry: dict, size: str) -> str | None:
@@ -167,6 +133,47 @@ def stopped_note(entry: dict, size: str) -> str | None:
             "the rule.")
 
 
+def ratios(runs_by_method: dict, base: str, eval_every: int) -> dict:
+    """method / base episodes to target, per seed. A lower bound where the method was
+    capped or the base reached its target at the join (then the evaluation interval
+    stands in for its episodes); an upper bound where the base was capped and the method
+    reached its target (the base would have needed more than its cap); none where both
+    were capped."""
+    out = {}
+    for m, runs in runs_by_method.items():
+        if m == base:
+            continue
+        per_seed = {}
+        for s, r in runs.items():
+            if s not in runs_by_method.get(base, {}):
+                continue
+            e_m, lb_m = _episodes(r)
+            e_b, lb_b = _episodes(runs_by_method[base][s])
+            if lb_b and lb_m:
+                per_seed[s] = {"ratio": None, "why": f"neither {m} nor {base} reached the "
+                                                     "target"}
+            elif lb_b:
+                per_seed[s] = {"ratio": e_m / max(e_b, eval_every), "lower_bound": False,
+                               "upper_bound": True,
+                               "why": f"{base} did not reach the target in {e_b:.0f} "
+                                      f"episodes, {m} did in {e_m:.0f}"}
+            else:
+                per_seed[s] = {"ratio": e_m / max(e_b, eval_every),
+                               "lower_bound": lb_m or e_b == 0}
+        known = [v for v in per_seed.values() if v["ratio"] is not None]
+        med = float(np.median([v["ratio"] for v in known])) if known else None
+        lower, upper = median_can_move(
+            [v["ratio"] for v in known], [v["lower_bound"] for v in known],
+            [v.get("upper_bound", False) for v in known]) if known else (False, False)
+        out[f"{m}/{base}"] = {"per_seed": per_seed,
+                              "median": None if lower and upper else med,
+                              "median_is_lower_bound": lower and not upper,
+                              "median_is_upper_bound": upper and not lower,
+                              "any_lower_bound": any(v.get("lower_bound")
+                                                     for v in per_seed.values())}
+    return out
+
+
 def completeness(entry: dict, spec: dict) -> tuple[int, int]:
     want = have = 0
     extra = ["cross:table1"] if spec["kind"] == "pp" else []
@@ -180,8 +187,11 @@ def completeness(entry: dict, spec: dict) -> tuple[int, int]:
 
 # ---------------------------------------------------------------------------- verdicts
 def _fmt_ratio(r) -> str:
+    """"≤": the median is an upper bound (capped base runs); "≥": a lower bound."""
     if r["median"] is None:
         return "n/a"
+    if r["median_is_upper_bound"]:
+        return f"≤ {r['median']:.1f}x"
     return ("≥ " if r["any_lower_bound"] else "") + f"{r['median']:.1f}x"
 
 
@@ -197,7 +207,7 @@ def verdict_fig4a(table: dict, size: str) -> tuple[str, str]:
         return "not_reproduced", (f"Few-Shot reached the newcomer target on {fs_reached}/{n}"
                                   f" seeds; {txt} (median episodes to target).")
     if fs_reached == n and all(r["median"] >= 70 and not r["any_lower_bound"]
-                               for r in rs.values()):
+                               and not r["median_is_upper_bound"] for r in rs.values()):
         return "reproduced", f"Few-Shot reached the target on every seed; {txt}."
     return "partially", (f"Few-Shot reached the target on {fs_reached}/{n} seeds and is "
                          f"faster than both baselines, but not shown ≥ 70x: {txt}.")
@@ -225,11 +235,12 @@ def verdict_fig4b(table: dict, runs: dict) -> tuple[str, str]:
 
 def verdict_fig5(table: dict) -> tuple[str, str]:
     sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
-    med = [table[s]["ratios"].get("matd3_attention/few_shot", {}).get("median")
-           for s in sizes]
-    why = "MATD3 + Attention / Few-Shot: " + ", ".join(
-        f"{s} {m:.1f}x" if m is not None else f"{s} n/a" for s, m in zip(sizes, med,
-                                                                          strict=True)) + "."
+    rs = [table[s]["ratios"].get("matd3_attention/few_shot") for s in sizes]
+    # An upper-bound median (Few-Shot capped where the baseline reached) does not show > 1.
+    med = [None if r is None or r["median_is_upper_bound"] else r["median"] for r in rs]
+    why = "MATD3 + Attention / Few-Shot (median of per-seed ratios): " + ", ".join(
+        f"{s} {_fmt_ratio(r) if r else 'n/a'}" for s, r in zip(sizes, rs, strict=True)) + \
+        "; ≤: Few-Shot did not reach the target where MATD3 + Attention did."
     if any(m is None or m <= 1 for m in med):
         return "not_reproduced", why
     if all(b >= a for a, b in zip(med, med[1:], strict=False)):
@@ -527,13 +538,7 @@ def summarize(doc: dict, experiments: dict, out_dir: Path, plots: bool = True) -
         have, want = completeness(entry, spec)
         entry["status"] = "complete" if have == want else f"incomplete: {have}/{want} runs"
         entry["verdict"], entry["why"] = None, None
-        fixed = name in RATIO_ONLY_VERDICTS and cannot_give_a_ratio(
-            entry, spec, missing_runs(entry, spec))
-        if have < want and fixed:
-            entry["status"] += (f" (the {want - have} missing are baselines on seeds where "
-                                f"{LABELS.get(base, base)} was capped: they cannot give a "
-                                "ratio, so the verdict stands)")
-        if have == want or fixed:
+        if have == want:
             entry["verdict"], entry["why"] = (
                 verdict_fig4a(table, spec["sizes"][0]) if paper_key == "fig4a"
                 else verdict_fig4b(table, entry["runs"]["2g1r"]) if paper_key == "fig4b"

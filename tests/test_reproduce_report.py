@@ -67,9 +67,42 @@ def test_ratios_per_seed_with_their_lower_bounds():
     assert r["per_seed"]["0"] == {"ratio": 7.0, "lower_bound": False}
     # at the target from the start: the evaluation interval stands in, a lower bound
     assert r["per_seed"]["1"] == {"ratio": 6.0, "lower_bound": True}
-    # the base never reached its target: no ratio at all
-    assert r["per_seed"]["2"]["ratio"] is None
-    assert r["median"] == 6.5 and r["any_lower_bound"]
+    # the base never reached its target, the method did: at most 400 / 3000
+    assert r["per_seed"]["2"]["ratio"] == pytest.approx(400 / 3000)
+    assert r["per_seed"]["2"]["upper_bound"]
+    # the lower bound 6.0 is the median: the median is a lower bound, the upper bound
+    # below it cannot lift it
+    assert r["median"] == 6.0 and r["median_is_lower_bound"]
+    assert not r["median_is_upper_bound"]
+
+
+def test_a_ratio_is_an_upper_bound_where_only_the_base_was_capped_and_none_where_both():
+    r = report.ratios({"few_shot": {"0": run(None), "1": run(552), "2": run(None)},
+                       "matd3_attention": {"0": run(1200, cap=30000),
+                                           "1": run(1400, cap=30000),
+                                           "2": run(None, cap=30000)}},
+                      "few_shot", eval_every=50)["matd3_attention/few_shot"]
+    assert r["per_seed"]["2"]["ratio"] is None              # neither reached the target
+    assert r["median"] == pytest.approx((0.4 + 1400 / 552) / 2)
+    assert r["median_is_upper_bound"] and report._fmt_ratio(r).startswith("≤ ")
+    far = report.ratios({"few_shot": {"0": run(None), "1": run(0), "2": run(100)},
+                         "maac": {"0": run(500), "1": run(300), "2": run(200)}},
+                        "few_shot", eval_every=50)["maac/few_shot"]
+    # ≤ 0.17, ≥ 6.0, 2.0: bounds beyond the median cannot move it
+    assert far["median"] == 2.0 and not far["median_is_upper_bound"]
+    assert not far["median_is_lower_bound"]
+    both = report.ratios({"few_shot": {"0": run(None), "1": run(0), "2": run(100)},
+                          "maac": {"0": run(9000, cap=30000), "1": run(50), "2": run(200)}},
+                         "few_shot", eval_every=50)["maac/few_shot"]
+    # ≤ 3.0, ≥ 1.0, 2.0: either bound can move the median 2.0, so it is not known
+    assert both["median"] is None and report._fmt_ratio(both) == "n/a"
+
+
+def test_the_median_of_an_even_count_moves_with_either_middle_bound():
+    assert report.median_can_move([0.4, 2.5], [False, False], [True, False]) == (False, True)
+    assert report.median_can_move([0.4, 2.5], [False, True], [False, False]) == (True, False)
+    assert report.median_can_move([1, 2, 9], [False, False, True],
+                                  [True, False, False]) == (False, False)
 
 
 @pytest.mark.parametrize("baseline_episodes,verdict", [
@@ -235,31 +268,22 @@ def test_a_run_stopped_by_the_session_is_recorded_apart_and_still_to_run(tmp_pat
     assert saved["stopped"]["8g8r"]["matd3_attention"] == {}
 
 
-def test_a_fig5_verdict_stands_only_when_the_missing_runs_cannot_give_a_ratio():
-    """The missing baselines on a seed where Few-Shot was capped give no ratio whatever
-    they do, so Fig. 5's verdict (ratio medians alone) is fixed; one missing where
-    Few-Shot reached its target leaves it open."""
-    spec = {"kind": "join", "sizes": ["5g5r", "8g8r"], "roma": ["few_shot"],
-            "others": ["matd3_attention"]}
+def test_fig5_is_not_reproduced_where_the_baseline_reaches_what_few_shot_does_not():
+    """At 8g8r Few-Shot capped on two seeds and MATD3 + Attention at its target on them:
+    the median ratio is an upper bound, which cannot show RoMA faster."""
+    def fig5(matd3_8g8r):
+        return {"5g5r": join_table("5g5r", {"few_shot": {"0": run(500), "1": run(400)},
+                                            "matd3_attention": {"0": run(1250),
+                                                                "1": run(1000)}})["5g5r"],
+                "8g8r": join_table("8g8r", {"few_shot": {"0": run(None), "1": run(552)},
+                                            "matd3_attention": matd3_8g8r})["8g8r"]}
 
-    def doc(matd3_8g8r):
-        return {"settings": {"eval_every": 50},
-                "targets": {s: {"join_target": 0.6} for s in ("0", "1")},
-                "experiments": {"fig5": {"name": "fig5", "seeds": [0, 1], "spec": spec,
-                                         "runs": {
-            "5g5r": {"few_shot": {"0": run(500), "1": run(400)},
-                     "matd3_attention": {"0": run(1250), "1": run(1000)}},
-            "8g8r": {"few_shot": {"0": run(None), "1": run(552)},
-                     "matd3_attention": matd3_8g8r}}}}}
-
-    fixed = doc({"1": run(1400)})                  # missing: seed 0, Few-Shot capped there
-    report.summarize(fixed, {"fig5": spec}, Path("/nonexistent"), plots=False)
-    assert fixed["experiments"]["fig5"]["verdict"] == "reproduced"   # 2.5x, then 2.5x
-    assert "cannot give a ratio" in fixed["experiments"]["fig5"]["status"]
-    open_ = doc({"0": run(4000)})                  # missing: seed 1, where Few-Shot reached
-    report.summarize(open_, {"fig5": spec}, Path("/nonexistent"), plots=False)
-    assert open_["experiments"]["fig5"]["verdict"] is None
-    assert open_["experiments"]["fig5"]["status"] == "incomplete: 7/8 runs"
+    verdict, why = report.verdict_fig5(fig5({"0": run(1200, cap=30000),
+                                             "1": run(1400, cap=30000)}))
+    assert verdict == "not_reproduced" and "8g8r ≤ 1.5x" in why
+    # the baseline also capped on seed 0: seed 1 alone, 2.5x >= 2.5x at 5g5r
+    assert report.verdict_fig5(fig5({"0": run(None, cap=30000),
+                                     "1": run(1400, cap=30000)}))[0] == "reproduced"
 
 
 def test_the_tables_name_the_runs_a_session_stopped():
