@@ -239,8 +239,9 @@ def verdict_fig5(table: dict) -> tuple[str, str]:
     # An upper-bound median (Few-Shot capped where the baseline reached) does not show > 1.
     med = [None if r is None or r["median_is_upper_bound"] else r["median"] for r in rs]
     why = "MATD3 + Attention / Few-Shot (median of per-seed ratios): " + ", ".join(
-        f"{s} {_fmt_ratio(r) if r else 'n/a'}" for s, r in zip(sizes, rs, strict=True)) + \
+        f"{s} {_fmt_ratio(r) if r else 'n/a'}" for s, r in zip(sizes, rs, strict=True)) + (
         "; ≤: Few-Shot did not reach the target where MATD3 + Attention did."
+        if any(r and r["median_is_upper_bound"] for r in rs) else ".")
     if any(m is None or m <= 1 for m in med):
         return "not_reproduced", why
     if all(b >= a for a, b in zip(med, med[1:], strict=False)):
@@ -484,8 +485,8 @@ def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- finish
-def summarize(doc: dict, experiments: dict, out_dir: Path, plots: bool = True) -> None:
-    """Tables and verdicts into ``doc``; the PNGs into ``out_dir`` (unless not ``plots``)."""
+def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
+    """Tables and verdicts into ``doc``; the PNGs into ``out_dir``."""
     eval_every = doc["settings"]["eval_every"]
     for name, spec in experiments.items():            # Fig. 7 comes with its sources
         if spec["kind"] == "derived" and any(s in doc["experiments"] for s in spec["from"]):
@@ -543,7 +544,7 @@ def summarize(doc: dict, experiments: dict, out_dir: Path, plots: bool = True) -
                 verdict_fig4a(table, spec["sizes"][0]) if paper_key == "fig4a"
                 else verdict_fig4b(table, entry["runs"]["2g1r"]) if paper_key == "fig4b"
                 else {"fig5": verdict_fig5, "fig6": verdict_fig6}[paper_key](table))
-        if entry["runs"] and plots:
+        if entry["runs"]:
             key = "team_score" if spec["kind"] == "leave" else "newcomer_score"
             plot_curves(entry, key, name, key.replace("_", " "), out_dir)
             if name == "fig5":
