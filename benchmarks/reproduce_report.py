@@ -108,8 +108,7 @@ def method_summary(runs: dict) -> dict:
         # A capped value that could lift the median makes it a lower bound.
         "median_is_lower_bound": median_can_move([e for e, _ in eps.values()],
                                                  [lb for _, lb in eps.values()],
-                                                 [False] * len(eps))[0]
-        if eps else False,
+                                                 [False] * len(eps))[0],
         "train_seconds_to_target": _median_range(secs),
         "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
         "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
