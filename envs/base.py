@@ -40,11 +40,11 @@ from gymnasium.utils import seeding
 from mpe2._mpe_utils.core import Agent, Landmark
 from pettingzoo import ParallelEnv
 
-from rllib_roma.entity_tokens import EntityTokenSpec
+from rllib_roma.core.entity_tokens import EntityTokenSpec
+from rllib_roma.core.roster import Roster
+from rllib_roma.core.schedule import entries_at, parse_schedule
 
 from .physics import VectorizedContactWorld
-from .roster import Roster
-from .schedule import entries_at, parse_schedule
 from .tokens import TokenLayout, build_tokens
 
 # Discrete action k moves along _DIRECTIONS[k]: stay, left, right, down, up (mpe2's order).
@@ -168,7 +168,7 @@ class TeamParticleEnv(ParallelEnv):
         return spaces.Discrete(NUM_ACTIONS)
 
     def entity_token_spec(self) -> EntityTokenSpec:
-        """The entity-token contract RoMA reads (`rllib_roma.entity_tokens`)."""
+        """The entity-token contract RoMA reads (`rllib_roma.core.entity_tokens`)."""
         return EntityTokenSpec(
             num_tokens=self.layout.num_tokens, token_dim=self.layout.token_dim,
             self_feature=self.layout.fields["is_self"].start,

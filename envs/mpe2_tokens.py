@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from rllib_roma.entity_tokens import EntityTokenSpec
+from rllib_roma.core.entity_tokens import EntityTokenSpec
 
 #: mpe2 scenario module -> the layout function below.
 SCENARIOS = {
@@ -160,7 +160,7 @@ class EntityTokenWrapper(BaseParallelWrapper):
 
     # ------------------------------------------------------------------ the env
     def entity_token_spec(self) -> EntityTokenSpec:
-        """The entity-token contract (`rllib_roma.entity_tokens`)."""
+        """The entity-token contract (`rllib_roma.core.entity_tokens`)."""
         types = {a.name: "adversary" if getattr(a, "adversary", False) else "agent"
                  for a in self._world_agents}
         return EntityTokenSpec(num_tokens=self.num_tokens, token_dim=self.token_dim,

@@ -95,7 +95,7 @@ class RLlibTeamEnv(RLlibParallelEnv):
     @property
     def members(self) -> list[str]:
         """The roster (who plays from the next reset), as the entity-token contract's
-        optional ``members`` (`rllib_roma.entity_tokens`)."""
+        optional ``members`` (`rllib_roma.core.entity_tokens`)."""
         return self.par_env.members
 
     def set_roster(self, members, mid_episode: bool = False) -> None:

@@ -3,7 +3,7 @@
 The README's main job (`examples/demo.py`) runs it short;
 `tuned_examples/finding_home_join.py` and `.yaml` hold the same schedule at full length for
 `rllib train`. The roster changes are a schedule in ``env_config`` — RoMA applies it from
-the driver (`rllib_roma/algorithms/roma/dynamic_agents.py`): each join
+the driver (`rllib_roma/algorithms/roma/roster/dynamic_agents.py`): each join
 creates the new agents' modules, runs a few-shot phase, then fine-tunes everything.
 
 After each stage the greedy policy plays fixed-seed episodes at the current roster; the

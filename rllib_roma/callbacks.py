@@ -1,6 +1,7 @@
 """RLlib callbacks shipped with rllib-roma: the progress line. (RoMA's own
-`DynamicAgentsCallback` lives with the algorithm, `algorithms/roma/dynamic_agents_callback.py`;
-it is re-exported here for older imports.)"""
+`DynamicAgentsCallback` lives with the algorithm,
+`algorithms/roma/roster/dynamic_agents_callback.py`; it is re-exported here for older
+imports.)"""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
-from rllib_roma.algorithms.roma.dynamic_agents_callback import (  # noqa: F401
+from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (  # noqa: F401
     DynamicAgentsCallback,
 )
 

@@ -5,7 +5,6 @@ import torch
 
 from rllib_roma import RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import roma_module_spec
-from rllib_roma.algorithms.roma.roster_sync import push_weights
 
 TINY = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
             value_feature_dim=8, block_hidden_dim=8)
@@ -35,7 +34,8 @@ def build_module(env="finding_home", env_config=None, inference_only=False, seed
     first = probe.possible_agents[0]
     torch.manual_seed(seed)
     spec = roma_module_spec(mc, agents, probe.observation_spaces[first],
-                            probe.action_spaces[first], inference_only)
+                            probe.action_spaces[first], inference_only,
+                            classes=cfg.module_classes())
     return spec.build(), probe
 
 
@@ -145,7 +145,7 @@ def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr
         for a in agents:
             for name in ("policy_embedding", "policy_selector"):
                 a.target[name].copy_(getattr(a, name))
-    push_weights(algo)
+    algo.push_weights()
     return loss.item()
 
 

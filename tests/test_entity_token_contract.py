@@ -13,7 +13,7 @@ from roma_helpers import TINY
 
 from rllib_roma import RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import env_model_config
-from rllib_roma.entity_tokens import EntityTokenSpec
+from rllib_roma.core.entity_tokens import EntityTokenSpec
 
 SLOTS = ("scout_0", "scout_1", "hauler_0")
 #: Token features: x, y, is_self (at index 2, not where the bundled envs have it).

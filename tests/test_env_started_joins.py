@@ -16,7 +16,7 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
     NEWCOMER_MODULE_ID,
     SHARED_MODULE_ID,
 )
-from rllib_roma.entity_tokens import EntityTokenSpec
+from rllib_roma.core.entity_tokens import EntityTokenSpec
 
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 
@@ -174,7 +174,7 @@ def runner_module_self_feature(lrn):
 def test_two_runners_reporting_one_id_make_one_module(ray_session):
     from ray.rllib.utils.metrics.metrics_logger import MetricsLogger
 
-    from rllib_roma.algorithms.roma.dynamic_agents_callback import PLACEHOLDER_STEPS_KEY
+    from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import PLACEHOLDER_STEPS_KEY
 
     def runner_report(steps):            # what a runner's `get_metrics()` returns
         logger = MetricsLogger()

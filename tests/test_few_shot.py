@@ -2,7 +2,7 @@
 default start (its search in real training episodes, with the newcomer frozen), the
 few-shot learning rate and batches, and a short few-shot phase that raises a newcomer's
 score with the shared weights bitwise frozen (on a behaviour-cloned team; the RL-trained
-models and the paper's sizes are measured by `benchmarks/few_shot.py`)."""
+models and the paper's sizes are measured by `benchmarks/studies/few_shot.py`)."""
 
 import numpy as np
 import pytest
@@ -12,7 +12,7 @@ from roma_helpers import CLONABLE, TINY, clone_scripted_policy
 
 import rllib_roma.evaluation as evaluation
 from rllib_roma import RoMAConfig
-from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+from rllib_roma.algorithms.roma.data.joint_replay_buffer import JointReplayBuffer
 
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 

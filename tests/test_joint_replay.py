@@ -5,8 +5,8 @@ import pytest
 from roma_helpers import TINY
 
 from rllib_roma import RoMAConfig
-from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
-from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+from rllib_roma.algorithms.roma.data.joint_episodes import EpisodeAssembler, episode_to_rows
+from rllib_roma.algorithms.roma.data.joint_replay_buffer import JointReplayBuffer
 
 
 def _runner(env_config):

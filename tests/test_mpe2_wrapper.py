@@ -10,7 +10,7 @@ from rllib_roma.envs import EntityTokenWrapper, RLlibParallelEnv, make_mpe2_env
 from roma_helpers import TINY
 
 from rllib_roma import MATD3AttentionConfig, RoMAConfig
-from rllib_roma.entity_tokens import read_spec
+from rllib_roma.core.entity_tokens import read_spec
 
 SCENARIOS = {
     "spread_N3": lambda **kw: simple_spread_v4.parallel_env(N=3, **kw),

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rllib_roma.envs.registry import make_env
 
-from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
+from rllib_roma.algorithms.roma.data.joint_replay_buffer import JointReplayBuffer
 
 DRIVER = Path(__file__).resolve().parent / "resume_driver.py"
 

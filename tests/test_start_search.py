@@ -1,7 +1,7 @@
 """The start search's books when agents leave or modules go (found by the churn soak: a
 newcomer's module removed during its search made the next option a KeyError)."""
 
-from rllib_roma.algorithms.roma.start_search import MEAN, StartSearch
+from rllib_roma.algorithms.roma.roster.start_search import MEAN, StartSearch
 
 
 def _search():

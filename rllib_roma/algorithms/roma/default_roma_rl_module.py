@@ -2,7 +2,7 @@
 
 `roma_module_spec` builds the `MultiRLModuleSpec`: a ``__shared__`` module plus one module
 per agent id (module id == agent id == env slot). The model config every module gets is
-derived from the env's declared entity tokens (`rllib_roma.entity_tokens`: token layout,
+derived from the env's declared entity tokens (`rllib_roma.core.entity_tokens`: token layout,
 slots, agent types) and the `RoMAConfig` sizes.
 """
 
@@ -13,7 +13,7 @@ import numpy as np
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-from rllib_roma.entity_tokens import read_spec
+from rllib_roma.core.entity_tokens import read_spec
 
 #: Module id of the module that owns every shared layer; never mapped to an agent.
 SHARED_MODULE_ID = "__shared__"
@@ -127,24 +127,14 @@ def env_model_config(env) -> dict:
     }
 
 
-def roma_module_classes():
-    """RoMA's (shared, agent, multi) module classes; a baseline's config names its own."""
-    from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import (
-        RoMAAgentModule,
-        RoMAMultiRLModule,
-        RoMASharedModule,
-    )
-
-    return RoMASharedModule, RoMAAgentModule, RoMAMultiRLModule
-
-
 def roma_module_spec(model_config: dict, agent_ids, observation_space, action_space,
-                     inference_only: bool, classes=None,
+                     inference_only: bool, classes,
                      newcomer_class=None) -> MultiRLModuleSpec:
-    """``classes``: (shared, agent, multi) module classes (default: RoMA's);
+    """``classes``: (shared, agent, multi) module classes, picked by the config
+    (`RoMAConfig.module_classes`: this module imports no framework's module);
     ``newcomer_class``: the env runners' placeholder module (`NEWCOMER_MODULE_ID`), added
     to inference-only specs if given."""
-    shared_cls, agent_cls, multi_cls = classes or roma_module_classes()
+    shared_cls, agent_cls, multi_cls = classes
 
     def spec(cls):
         return RLModuleSpec(module_class=cls, observation_space=observation_space,
@@ -163,18 +153,17 @@ def roma_module_spec(model_config: dict, agent_ids, observation_space, action_sp
                              inference_only=inference_only)
 
 
-
 def agent_module_spec(model_config: dict, env, inference_only: bool,
-                      module_class=None) -> RLModuleSpec:
+                      module_class) -> RLModuleSpec:
     """The spec of one agent's module, for `Algorithm.add_module` at runtime.
 
     ``inference_only=True``: the env runners build it from this spec as is (RLlib sets it
     False on the learners' copy, `core/learner/learner.py:836`); the full model config is
     given here because runtime specs do not get ``config.model_config`` merged in.
-    ``module_class``: the algorithm's agent module class (default: RoMA's).
+    ``module_class``: the algorithm's agent module class (`RoMAConfig.module_classes`).
     """
     first = env.possible_agents[0]
-    return RLModuleSpec(module_class=module_class or roma_module_classes()[1],
+    return RLModuleSpec(module_class=module_class,
                         observation_space=env.observation_spaces[first],
                         action_space=env.action_spaces[first],
                         model_config=dict(model_config), inference_only=inference_only)

@@ -37,37 +37,42 @@ from ray.rllib.utils.metrics import (
     TIMERS,
 )
 
-from rllib_roma.algorithms.roma import resume_state
-from rllib_roma.algorithms.roma.checkpoint_checks import (
+from rllib_roma.algorithms.roma.checkpointing import resume_state
+from rllib_roma.algorithms.roma.checkpointing.checkpoint_checks import (
     check_checkpoint_class,
     read_roster_file,
     write_roster_file,
 )
-from rllib_roma.algorithms.roma.cycle_sampler import CycleSampler
+from rllib_roma.algorithms.roma.data.cycle_sampler import CycleSampler
+from rllib_roma.algorithms.roma.data.joint_episodes import EpisodeAssembler, episode_to_rows
+from rllib_roma.algorithms.roma.data.joint_replay_buffer import JointReplayBuffer
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
     NOT_AN_AGENT,
     SHARED_MODULE_ID,
+    agent_module_spec,
     env_model_config,
     map_agent_to_own_module,
-    roma_module_classes,
     roma_module_spec,
 )
-from rllib_roma.algorithms.roma.dynamic_agents import (
+from rllib_roma.algorithms.roma.roster.dynamic_agents import (
     ADAPTATION_MODES,
     FEW_SHOT_ACTOR_LOSSES,
     NEW_AGENT_INITS,
     DynamicAgents,
     initial_members,
 )
-from rllib_roma.algorithms.roma.dynamic_agents_callback import DynamicAgentsCallback
-from rllib_roma.algorithms.roma.joint_episodes import EpisodeAssembler, episode_to_rows
-from rllib_roma.algorithms.roma.joint_replay_buffer import JointReplayBuffer
-from rllib_roma.algorithms.roma.roster_sync import (
-    apply_roster_change,
+from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (
+    PLACEHOLDER_STEPS_KEY,
+    DynamicAgentsCallback,
+)
+from rllib_roma.algorithms.roma.roster.roster_sync import (
+    apply_to_learners,
+    apply_to_runners,
     push_weights,
+    set_env_config,
     sync_restarted_runners,
 )
-from rllib_roma.envs.schedule import split_by_applier
+from rllib_roma.core.schedule import split_by_applier
 
 logger = logging.getLogger(__name__)
 
@@ -204,7 +209,7 @@ class RoMAConfig(AlgorithmConfig):
         ``remove_module_after_episodes``: absence
         after which a departed agent's module is removed (None: never);
         ``agent_schedule``: a roster schedule (the env's format, see
-        `rllib_roma.envs.schedule`) whose ``at_episode`` counts the algorithm's episodes.
+        `rllib_roma.core.schedule`) whose ``at_episode`` counts the algorithm's episodes.
         """
         unknown = set(kwargs) - set(DYNAMIC_AGENTS_DEFAULTS)
         if unknown:
@@ -295,8 +300,15 @@ class RoMAConfig(AlgorithmConfig):
                                 classes=self.module_classes(), newcomer_class=newcomer)
 
     def module_classes(self):
-        """(shared, agent, multi) RLModule classes of this algorithm."""
-        return roma_module_classes()
+        """(shared, agent, multi) RLModule classes of this algorithm (a baseline's config
+        names its own)."""
+        from rllib_roma.algorithms.roma.torch.default_roma_torch_rl_module import (
+            RoMAAgentModule,
+            RoMAMultiRLModule,
+            RoMASharedModule,
+        )
+
+        return RoMASharedModule, RoMAAgentModule, RoMAMultiRLModule
 
     def get_default_rl_module_spec(self):
         # RLlib's `rl_module_spec` property asks for a single-module default; the real
@@ -478,7 +490,8 @@ class RoMA(Algorithm):
                                         else None)
         self._assembler = EpisodeAssembler()
         self._env_started: set[str] = set()      # ids reported since the last update
-        self._sampler = CycleSampler(self)
+        self._sampler = CycleSampler(self.env_runner_group, self.config.env_steps_per_cycle,
+                                     self.config.sample_timeout_s)
         self.dynamic_agents = DynamicAgents(self.config, probe, self.config.policies,
                                             mc["slot_index"])
 
@@ -493,8 +506,49 @@ class RoMA(Algorithm):
         """
         restored = super().restore_env_runners(env_runner_group)
         if restored:             # (the crashed runner's open chunks: `EpisodeAssembler`)
-            sync_restarted_runners(self, env_runner_group, restored)
+            sync_restarted_runners(env_runner_group, restored, self.config.env_config)
+            dyn = self.dynamic_agents
+            dyn.log(dyn.event("env_runners_restored", [], "fault_tolerance",
+                              runners=list(restored)), self.training_iteration)
         return restored
+
+    def _runner_groups(self) -> list:
+        """The training env runners and, if configured, the evaluation ones."""
+        return [g for g in (self.env_runner_group,
+                            getattr(self, "eval_env_runner_group", None)) if g is not None]
+
+    def _agent_spec(self, inference_only: bool):
+        return agent_module_spec(self.roma_model_config, self.dynamic_agents.probe_env,
+                                 inference_only=inference_only,
+                                 module_class=self.config.module_classes()[1])
+
+    def _apply_roster_change(self, change) -> None:
+        """Carries a `RosterChange` that `DynamicAgents` made: to the learner(s), the
+        driver's config and every env runner (`roster_sync`), then removals and the
+        event log. The one place where a roster change meets the running algorithm."""
+        if change.members is not None or change.new_agents or change.remove_modules:
+            self.finish_in_flight_sampling()       # those episodes belong to the old roster
+        weights = None
+        if change.new_agents or change.restart or change.freeze:
+            specs = {aid: self._agent_spec(inference_only=False)
+                     for aid in change.new_agents}
+            weights = apply_to_learners(self.learner_group, change, specs,
+                                        self.config.few_shot_lr,
+                                        configs=(self.config, self.learner_group.config))
+        if change.members is not None:
+            set_env_config(self.config, {**self.config.env_config,
+                                         "members": change.members})
+        runner_specs = {aid: self._agent_spec(inference_only=True)
+                        for aid in change.new_agents}
+        apply_to_runners(self._runner_groups(), runner_specs, weights, change.members,
+                         change.mid_episode)
+        for module_id in change.remove_modules:
+            self.remove_module(module_id)
+            # RLlib resets the runners' ongoing episodes on `Algorithm.remove_module`
+            # (ray 2.60): their open chunks never finish.
+            self.drop_open_episodes()
+        for event in change.events:
+            self.dynamic_agents.log(event, self.training_iteration)
 
     # ------------------------------------------------------------------ agents join / leave
     def add_agents(self, team: str, count: int = 1, *, mid_episode: bool = False) -> list[str]:
@@ -506,13 +560,13 @@ class RoMA(Algorithm):
         reset, or during the running episodes with ``mid_episode=True``.
         """
         change = self.dynamic_agents.join(team, count, mid_episode=mid_episode)
-        apply_roster_change(self, change)
+        self._apply_roster_change(change)
         return change.events[0]["agents"]
 
     def remove_agents(self, agent_ids, *, mid_episode: bool = True) -> None:
         """The agents leave: at once (``mid_episode=True``) or at the envs' next reset.
         Their modules are kept (see ``remove_module_after_episodes``)."""
-        apply_roster_change(self, self.dynamic_agents.leave(agent_ids, mid_episode=mid_episode))
+        self._apply_roster_change(self.dynamic_agents.leave(agent_ids, mid_episode=mid_episode))
 
     def update_roster(self) -> None:
         """After an iteration (`DynamicAgentsCallback`): agents the env started on its
@@ -522,9 +576,9 @@ class RoMA(Algorithm):
         if reported:
             change = self.dynamic_agents.adopt(reported)
             if change is not None:
-                apply_roster_change(self, change)
+                self._apply_roster_change(change)
         for change in self.dynamic_agents.iteration_end():
-            apply_roster_change(self, change)
+            self._apply_roster_change(change)
 
     def load_module_weights(self, weights: dict) -> None:
         """Loads {module_id: state dict} (e.g. ``learner_group.get_state(...)`` of a model
@@ -536,7 +590,13 @@ class RoMA(Algorithm):
         from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
 
         self.learner_group.set_state({COMPONENT_LEARNER: {COMPONENT_RL_MODULE: weights}})
-        push_weights(self)
+        self.push_weights()
+
+    def push_weights(self) -> None:
+        """The learner's weights of every module to every env runner (training and
+        evaluation), applied for sure: RLlib's own sync skips a runner that thinks it has
+        them (`roster_sync`)."""
+        push_weights(self.learner_group, self._runner_groups())
 
     def _ingest(self, episodes, env_runner_results) -> None:
         """Sampled episode chunks → metrics, finished episodes → replay rows."""
@@ -574,7 +634,7 @@ class RoMA(Algorithm):
         if self._check_component("dynamic_agents", components, not_components):
             state["dynamic_agents"] = self.dynamic_agents.get_state()
         if self._check_component("resume_state", components, not_components):
-            state["resume_state"] = resume_state.capture(self)
+            state["resume_state"] = resume_state.capture(self.env_runner_group, self.replay)
         if self.config.checkpoint_replay and \
                 self._check_component("replay", components, not_components):
             state["replay"] = self.replay.to_bytes()
@@ -621,17 +681,17 @@ class RoMA(Algorithm):
         if "dynamic_agents" in state:          # same phase, budget and frozen set
             self.dynamic_agents.set_state(state["dynamic_agents"],
                                           module_ids=list(self.config.policies))
-            apply_roster_change(self, self.dynamic_agents.freeze_change())
-            apply_roster_change(self, self.dynamic_agents.roster_change())
+            self._apply_roster_change(self.dynamic_agents.freeze_change())
+            self._apply_roster_change(self.dynamic_agents.roster_change())
         if "resume_state" in state:
-            resume_state.restore(self, state["resume_state"])
+            resume_state.restore(self.env_runner_group, self.replay, state["resume_state"])
 
     def training_step(self) -> None:
         cfg = self.config
         # Entries at episode 0 (and any a restored state left due): here rather than in
         # setup(), so that a checkpoint's state (set after setup) is not applied twice.
         for change in self.dynamic_agents.due_schedule():
-            apply_roster_change(self, change)
+            self._apply_roster_change(change)
         overlap = cfg.overlaps_sampling and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = self._sampler.next_cycle(overlap)
@@ -671,8 +731,6 @@ class RoMA(Algorithm):
 def _reported_newcomers(runner_result) -> set[str]:
     """The agent ids one env runner's metrics report as acting through the newcomer
     placeholder (`DynamicAgentsCallback.on_episode_step`)."""
-    from rllib_roma.algorithms.roma.dynamic_agents_callback import PLACEHOLDER_STEPS_KEY
-
     reported = runner_result.get(PLACEHOLDER_STEPS_KEY) if hasattr(runner_result, "get") \
         else None
     return {str(aid) for aid in reported} if isinstance(reported, dict) else set()

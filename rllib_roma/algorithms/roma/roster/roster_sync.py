@@ -25,8 +25,7 @@ from __future__ import annotations
 from ray.rllib.core import COMPONENT_LEARNER, COMPONENT_RL_MODULE
 from ray.rllib.policy.policy import PolicySpec
 
-from rllib_roma.algorithms.roma.default_roma_rl_module import agent_module_spec
-from rllib_roma.algorithms.roma.dynamic_agents import RosterChange
+from rllib_roma.algorithms.roma.roster.dynamic_agents import RosterChange
 
 
 def set_env_config(config, env_config: dict) -> None:
@@ -37,49 +36,13 @@ def set_env_config(config, env_config: dict) -> None:
     config.freeze()
 
 
-def runner_groups(algo) -> list:
-    """The training env runners and, if configured, the evaluation ones."""
-    return [g for g in (algo.env_runner_group, getattr(algo, "eval_env_runner_group", None))
-            if g is not None]
-
-
-def apply_roster_change(algo, change: RosterChange) -> None:
-    """``change`` on the learner(s), the driver's config and every env runner."""
-    dyn = algo.dynamic_agents
-    if change.members is not None or change.new_agents or change.remove_modules:
-        algo.finish_in_flight_sampling()         # those episodes belong to the old roster
-    weights = None
-    if change.new_agents or change.restart or change.freeze:
-        weights = _change_on_learners(algo, change)
-    if change.members is not None:
-        set_env_config(algo.config, {**algo.config.env_config, "members": change.members})
-    runner_specs = {aid: _agent_spec(algo, inference_only=True) for aid in change.new_agents}
-    if runner_specs or weights is not None or change.members is not None:
-        for group in runner_groups(algo):
-            group.foreach_env_runner(
-                lambda runner, _m=runner_specs, _w=weights, _r=change.members,
-                _mid=change.mid_episode: _change_on_runner(runner, _m, _w, _r, _mid))
-    for module_id in change.remove_modules:
-        algo.remove_module(module_id)
-        # RLlib resets the runners' ongoing episodes on `remove_module`
-        # (`algorithm.py:2716`): their open chunks never finish.
-        algo.drop_open_episodes()
-    for event in change.events:
-        dyn.log(event, algo.training_iteration)
-
-
-def _agent_spec(algo, inference_only: bool):
-    return agent_module_spec(algo.roma_model_config, algo.dynamic_agents.probe_env,
-                             inference_only=inference_only,
-                             module_class=algo.config.module_classes()[1])
-
-
-def _change_on_learners(algo, change: RosterChange):
-    """The one learner call; the driver's config learns the new modules as
-    `Algorithm.add_module` teaches it (`algorithm.py:2598-2610`). Returns the weights."""
-    specs = {aid: _agent_spec(algo, inference_only=False) for aid in change.new_agents}
-    lr = algo.config.few_shot_lr
-    results = algo.learner_group.foreach_learner(
+def apply_to_learners(learner_group, change: RosterChange, specs: dict, lr,
+                      configs) -> dict:
+    """The one learner call, `RoMALearner.change_agents`; each config in ``configs`` (the
+    driver's and the learner group's) learns the new modules as `Algorithm.add_module`
+    teaches it (``policies``, ``rl_module_spec``; RLlib 2.60). Returns the inference-only
+    weights of every module."""
+    results = learner_group.foreach_learner(
         lambda lrn, _s=specs, _c=change, _lr=lr: lrn.change_agents(
             new_specs=_s, start_from=_c.start_from, restart=_c.restart, freeze=_c.freeze,
             trainable=_c.trainable, lr=_lr))
@@ -90,7 +53,7 @@ def _change_on_learners(algo, change: RosterChange):
         outs.append(result.get())
     spec, weights = outs[0]
     if specs:
-        for config in (algo.config, algo.learner_group.config):
+        for config in configs:
             was_frozen = config._is_frozen
             config._is_frozen = False
             for aid in specs:
@@ -99,6 +62,17 @@ def _change_on_learners(algo, change: RosterChange):
             if was_frozen:
                 config.freeze()
     return weights
+
+
+def apply_to_runners(runner_groups, module_specs: dict, weights, members,
+                     mid_episode: bool) -> None:
+    """The one call per env runner of every group: new modules, weights, roster."""
+    if not (module_specs or weights is not None or members is not None):
+        return
+    for group in runner_groups:
+        group.foreach_env_runner(
+            lambda runner, _m=module_specs, _w=weights, _r=members,
+            _mid=mid_episode: _change_on_runner(runner, _m, _w, _r, _mid))
 
 
 def _change_on_runner(runner, module_specs, weights, members, mid_episode) -> None:
@@ -120,21 +94,21 @@ def live_envs(runner) -> list:
     return [sub.unwrapped for sub in getattr(env, "envs", [])] if env is not None else []
 
 
-def push_weights(algo) -> None:
+def push_weights(learner_group, runner_groups) -> None:
     """The learner's weights of every module to every env runner, applied for sure (no
     ``weights_seq_no``, see the module docstring)."""
-    state = algo.learner_group.get_state(
+    state = learner_group.get_state(
         components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}",
         inference_only=True)[COMPONENT_LEARNER][COMPONENT_RL_MODULE]
-    for group in runner_groups(algo):
+    for group in runner_groups:
         group.foreach_env_runner(
             lambda runner, _s=state: runner.set_state({COMPONENT_RL_MODULE: _s}))
 
 
-def sync_restarted_runners(algo, group, runner_ids) -> None:
-    """A restarted env runner: the current ``env_config`` (roster) into its config, and
-    its envs rebuilt from it (Ray built them with the roster of its first start)."""
-    env_config = dict(algo.config.env_config)
+def sync_restarted_runners(group, runner_ids, env_config: dict) -> None:
+    """A restarted env runner: ``env_config`` (today's roster) into its config, and its
+    envs rebuilt from it (Ray built them with the roster of its first start)."""
+    env_config = dict(env_config)
 
     def rebuild(runner, _cfg=env_config):
         set_env_config(runner.config, _cfg)
@@ -142,6 +116,3 @@ def sync_restarted_runners(algo, group, runner_ids) -> None:
 
     group.foreach_env_runner(rebuild, remote_worker_ids=list(runner_ids),
                              local_env_runner=False)
-    dyn = algo.dynamic_agents
-    dyn.log(dyn.event("env_runners_restored", [], "fault_tolerance",
-                      runners=list(runner_ids)), algo.training_iteration)

@@ -26,22 +26,23 @@ import random
 import numpy as np
 import torch
 
-from rllib_roma.algorithms.roma.roster_sync import live_envs
+from rllib_roma.algorithms.roma.roster.roster_sync import live_envs
 
 
-def capture(algo) -> dict:
-    """The random and env states of ``algo``'s driver process and env runners."""
+def capture(env_runner_group, replay) -> dict:
+    """The random and env states of the driver process and the env runners, and the
+    replay's sampling state."""
     return {"process": _process_state(),
-            "runners": dict(algo.env_runner_group.foreach_env_runner(_runner_state)),
-            "replay_rng": algo.replay.rng.bit_generator.state}
+            "runners": dict(env_runner_group.foreach_env_runner(_runner_state)),
+            "replay_rng": replay.rng.bit_generator.state}
 
 
-def restore(algo, state: dict) -> None:
+def restore(env_runner_group, replay, state: dict) -> None:
     """Applies `capture`'s state; env runners that did not exist then keep their own."""
     runners = state.get("runners", {})
-    algo.env_runner_group.foreach_env_runner(
+    env_runner_group.foreach_env_runner(
         lambda runner, _s=runners: _set_runner_state(runner, _s.get(runner.worker_index)))
-    algo.replay.rng.bit_generator.state = state["replay_rng"]
+    replay.rng.bit_generator.state = state["replay_rng"]
     _set_process_state(state["process"])          # last: nothing above draws from it
 
 

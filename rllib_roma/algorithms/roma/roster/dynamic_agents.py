@@ -48,10 +48,10 @@ from typing import Any
 import numpy as np
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
-from rllib_roma.algorithms.roma.start_search import MEAN, StartSearch
-from rllib_roma.entity_tokens import find_spec_provider, read_spec
-from rllib_roma.envs.roster import Roster
-from rllib_roma.envs.schedule import ScheduleEntry, parse_schedule
+from rllib_roma.algorithms.roma.roster.start_search import MEAN, StartSearch
+from rllib_roma.core.entity_tokens import find_spec_provider, read_spec
+from rllib_roma.core.roster import Roster
+from rllib_roma.core.schedule import ScheduleEntry, parse_schedule
 
 ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 #: How a new agent's embeddings and selectors start. "search" (default), "all_mean" and
@@ -104,7 +104,7 @@ class DynamicAgents:
 
     def __init__(self, config, probe_env, module_ids, slot_index: dict[str, int]):
         """``probe_env``: one env as the runners build it; only its declared entity tokens
-        (`rllib_roma.entity_tokens`), its agents at reset and its optional ``max_cycles``
+        (`rllib_roma.core.entity_tokens`), its agents at reset and its optional ``max_cycles``
         are read."""
         self.config = config
         self.probe_env = probe_env

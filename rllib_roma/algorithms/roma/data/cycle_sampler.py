@@ -35,20 +35,26 @@ def _sample_with_metrics(runner):
 
 
 class CycleSampler:
-    def __init__(self, algo):
-        self.algo = algo
+    """Sends and collects the env runners' sample requests; holds the runner group, not
+    the algorithm."""
+
+    def __init__(self, env_runner_group, env_steps_per_cycle: int,
+                 sample_timeout_s: float | None):
+        self.group = env_runner_group
+        self.env_steps_per_cycle = env_steps_per_cycle
+        self.sample_timeout_s = sample_timeout_s
         self.in_flight = 0                       # requests sent and not yet collected
 
     def next_cycle(self, overlap: bool):
         """(episodes, env runner metrics) of one cycle; with ``overlap`` the next cycle's
         request is in flight when this returns."""
-        group = self.algo.env_runner_group
+        group = self.group
         if not overlap or group.num_remote_workers() == 0:
             if self.in_flight:
                 return self.drain()              # the last overlapped cycle's episodes
             return synchronous_parallel_sample(
-                worker_set=group, max_env_steps=self.algo.config.env_steps_per_cycle,
-                concat=True, sample_timeout_s=self.algo.config.sample_timeout_s,
+                worker_set=group, max_env_steps=self.env_steps_per_cycle,
+                concat=True, sample_timeout_s=self.sample_timeout_s,
                 _uses_new_env_runners=True, _return_metrics=True)
         if not self.in_flight:
             self._send()
@@ -57,18 +63,18 @@ class CycleSampler:
         return result
 
     def _send(self) -> None:
-        self.in_flight = self.algo.env_runner_group.foreach_env_runner_async(
+        self.in_flight = self.group.foreach_env_runner_async(
             _sample_with_metrics, tag=SAMPLE_TAG)
 
     def drain(self):
         """Waits for every request in flight: (episodes, metrics), empty if none."""
         episodes, metrics = [], []
-        timeout = self.algo.config.sample_timeout_s
+        timeout = self.sample_timeout_s
         deadline = None if timeout is None else time.monotonic() + timeout
         got = 0
         while got < self.in_flight:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
-            ready = self.algo.env_runner_group.fetch_ready_async_reqs(
+            ready = self.group.fetch_ready_async_reqs(
                 tags=SAMPLE_TAG, timeout_seconds=left)
             for _, (eps, m) in ready:
                 episodes.extend(eps)
