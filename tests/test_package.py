@@ -57,14 +57,17 @@ def test_rgb_array_render_returns_a_frame(name):
     env.close()
 
 
-def test_version_is_the_one_in_pyproject():
+def test_version_is_the_one_in_pyproject_and_the_changelog():
+    """One version: pyproject's, the installed package's and the CHANGELOG's top release
+    heading (`## X.Y.Z — date`; an "Unreleased" heading above it is allowed)."""
     import re
-    from pathlib import Path
 
     import rllib_roma
 
-    pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
-    assert rllib_roma.__version__ == re.search(r'^version = "(.+)"', pyproject, re.M)[1]
+    pyproject = re.search(r'^version = "(.+)"', (REPO / "pyproject.toml").read_text(), re.M)[1]
+    changelog = re.search(r"^## (\d+\.\d+\.\d+)\b", (REPO / "CHANGELOG.md").read_text(), re.M)
+    assert changelog is not None, "CHANGELOG.md has no '## X.Y.Z' release heading"
+    assert rllib_roma.__version__ == pyproject == changelog[1]
 
 
 def test_progress_line_shows_a_dash_before_the_first_update_and_the_loss_after():
