@@ -12,8 +12,8 @@ Episode i uses seed i (i = 0..N-1) for the env and the action spaces, so every r
 same versions gives the same numbers. Writes rllib_roma/anchors.json (package data) and
 benchmarks/results/anchors.png. Run from the repository root:
 
-    python benchmarks/anchors.py                 # 200 episodes per configuration
-    python benchmarks/anchors.py --episodes 500
+    python -m benchmarks.anchors                 # 200 episodes per configuration
+    python -m benchmarks.anchors --episodes 500
 """
 
 from __future__ import annotations
@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 from rllib_roma.envs import FindingHomeEnv, PredatorPreyEnv
 from rllib_roma.envs.policies import random_actions, run_episode, scripted_actions
-from run_metadata import base_metadata  # noqa: E402  (benchmarks/ is on sys.path when run)
 
-REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "benchmarks" / "results"
+from benchmarks.lib import REPO, RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.plotting import pyplot, save
+
 POLICIES = {"scripted": scripted_actions, "random": random_actions}
 FH_SIZES = {"2g2r": 2, "3g3r": 3, "4g4r": 4, "8g8r": 8}
 PP_SIZES = {"3v1": 3, "6v1": 6}
@@ -82,11 +83,7 @@ def _fmt(s: dict) -> str:
 
 # ---------------------------------------------------------------- plot
 def plot(results: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 4.8))
     fh = results["finding_home"]
     settings = list(fh)
@@ -119,9 +116,7 @@ def plot(results: dict, path: Path) -> None:
     ax2.legend()
     n = next(iter(fh.values()))["scripted"]["n"]
     fig.suptitle(f"Reference policies: mean ± 95% CI of the mean over {n} episodes")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path, dpi=120)
 
 
 # ---------------------------------------------------------------- main

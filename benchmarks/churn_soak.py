@@ -1,8 +1,8 @@
 """Churn soak (issue 13, part 4): a long RoMA run in which agents never stop coming and
 going, with its invariants checked after every iteration.
 
-    python benchmarks/churn_soak.py                    # 1000 episodes, 2 remote runners
-    python benchmarks/churn_soak.py --episodes 100     # the short version (tests/)
+    python -m benchmarks.churn_soak                    # 1000 episodes, 2 remote runners
+    python -m benchmarks.churn_soak --episodes 100     # the short version (tests/)
 
 Churn: after every iteration, with probability ``--join-prob`` one agent joins a random
 team that has room (``mid_episode`` at random) and with ``--leave-prob`` a random member
@@ -36,18 +36,16 @@ import argparse
 import collections
 import json
 import math
-import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.workers import set_env_defaults
 
-from run_metadata import base_metadata  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 TEAMS = ("green", "red")
 PROTECTED = "red_0"          # random leaves spare it; the schedule takes it out
 #: ``--small-network``: the test suite's short soak checks the machinery, not learning.
@@ -59,7 +57,7 @@ def build_config(args):
     from ray.rllib.callbacks.callbacks import RLlibCallback
 
     from rllib_roma import RoMAConfig
-    from rllib_roma.algorithms.roma.joint_episodes import DEPARTURE_INFO_KEY
+    from rllib_roma.algorithms.roma.data.joint_episodes import DEPARTURE_INFO_KEY
 
     class CountDropouts(RLlibCallback):
         """Agents that went offline in an episode (the env's ``dropout_prob``)."""
@@ -271,9 +269,7 @@ def memory_summary(rows, level_mb: float) -> dict:
 
 
 def plot(out: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     rows = out["rows"]
     eps = [r["episodes"] for r in rows]
@@ -293,9 +289,7 @@ def plot(out: dict, path: Path) -> None:
     fig.suptitle(f"churn soak: {c.get('joins', 0)} joins, {c.get('leaves', 0)} leaves, "
                  f"{c.get('schedule_changes', 0)} schedule changes, "
                  f"{c.get('dropouts', 0)} dropouts, {len(out['violations'])} violations")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path, dpi=90)
 
 
 def parse_args(argv=None):
@@ -323,8 +317,7 @@ def parse_args(argv=None):
 
 def main(argv=None, init_ray_here: bool = True) -> dict:
     args = parse_args(argv)
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")   # Ray on 127.0.0.1
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    set_env_defaults()
     import torch
 
     import rllib_roma  # noqa: F401

@@ -11,8 +11,8 @@ alternately, ``--repeats`` times ``--steps`` steps each after ``--warmup`` steps
 median rate is reported. Writes benchmarks/results/env_speed.json and env_speed.png. Run
 from the repository root:
 
-    python benchmarks/env_speed.py
-    python benchmarks/env_speed.py --steps 1000 --repeats 3     # quicker
+    python -m benchmarks.env_speed
+    python -m benchmarks.env_speed --steps 1000 --repeats 3     # quicker
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import argparse
 import datetime as dt
 import json
 import os
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -29,10 +28,10 @@ from pathlib import Path
 import numpy as np
 from mpe2 import simple_spread_v3, simple_tag_v3
 from rllib_roma.envs import FindingHomeEnv, PredatorPreyEnv
-from run_metadata import git_info, machine, versions  # noqa: E402  (benchmarks/ is on sys.path when run)
 
-REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "benchmarks" / "results"
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import command, git_info, machine, versions
+from benchmarks.lib.plotting import pyplot, save
 
 DIFFERENCES = [
     "simple_spread N=k has k landmarks (one per agent); Finding Home has 2 homes, whatever "
@@ -126,11 +125,7 @@ def measure_row(row: dict, args) -> dict:
 
 # ---------------------------------------------------------------- plot
 def plot(table: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(11, 4.8))
     x = np.arange(len(table))
     for k, (side, colour) in enumerate([("ours", "tab:blue"), ("ref", "tab:orange")]):
@@ -146,9 +141,7 @@ def plot(table: list[dict], path: Path) -> None:
     ax.set_ylabel("joint steps / s (median, bars: min-max)")
     ax.set_title("Env speed, random actions, auto-reset (ratio = ours / reference)")
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path, dpi=120)
 
 
 # ---------------------------------------------------------------- main
@@ -178,7 +171,7 @@ def main(argv=None) -> dict:
               f"ratio {r['ratio_ours_over_ref']:.2f}", flush=True)
 
     doc = {
-        "command": shlex.join(["python", *sys.argv]),
+        "command": command(),
         "argv": sys.argv,
         "python_executable": sys.executable,
         "seeds": {"env_reset": args.seed, "actions": f"numpy.random.default_rng({args.seed})",

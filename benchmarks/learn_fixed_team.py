@@ -2,10 +2,10 @@
 Predator-Prey 3v1, RoMA and the paper's baselines measured in one run (throughput:
 `benchmarks/throughput.py`).
 
-    python benchmarks/learn_fixed_team.py                       # paper budget: 30k episodes
-    python benchmarks/learn_fixed_team.py --time-budget-min 60  # what fits in an hour
-    python benchmarks/learn_fixed_team.py --algos RoMA MATD3Attention MAAC --episodes 3000
-    python benchmarks/learn_fixed_team.py --algos MAAC --lr 3e-4   # one point of a sweep
+    python -m benchmarks.learn_fixed_team                       # paper budget: 30k episodes
+    python -m benchmarks.learn_fixed_team --time-budget-min 60  # what fits in an hour
+    python -m benchmarks.learn_fixed_team --algos RoMA MATD3Attention MAAC --episodes 3000
+    python -m benchmarks.learn_fixed_team --algos MAAC --lr 3e-4   # one point of a sweep
 
 The algorithms run one after another (each one's seeds in parallel); ``--resume`` skips
 those already complete in ``--out``.
@@ -40,7 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import command
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.workers import init_worker, popen_module, set_env_defaults
+
 FH_CONFIG = {"num_green": 2, "num_red": 2, "capacity": 8}
 PP_CONFIG = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2}
 
@@ -143,11 +147,7 @@ def train_predator_prey(seed, episodes, run, eval_episodes, deadline=float("inf"
 
 
 def plot(out, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (algo, res) in enumerate(out["algorithms"].items()):
         for j, run in enumerate(res.get("finding_home", {}).values()):
@@ -161,20 +161,12 @@ def plot(out, path):
     ax.set_ylabel("normalized score (greedy, 20 episodes)")
     ax.set_title("Finding Home 2g2r, fixed team (one line per seed)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save(fig, path)
 
 
 def worker(args):
     """One training process: Finding Home seed ``--worker-seed`` or the Predator-Prey run."""
-    import torch
-
-    import rllib_roma  # noqa: F401
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1 + int(args.sample_while_learning),
-             logging_level="ERROR", log_to_driver=False)
+    init_worker(num_cpus=1 + int(args.sample_while_learning))
     deadline = time.perf_counter() + 60 * args.time_budget_min
     part = {}
 
@@ -214,8 +206,6 @@ def summarize(runs):
 
 def run_algorithm(algo, args, out_path):
     """Every seed (and the Predator-Prey run) of one algorithm, in parallel processes."""
-    import subprocess
-
     parts = {f"fh_seed{s}": ["--worker", "fh", "--worker-seed", str(s)] for s in args.seeds}
     if args.pp_episodes > 0:
         parts["pp"] = ["--worker", "pp"]
@@ -229,8 +219,8 @@ def run_algorithm(algo, args, out_path):
                   ["--tau", str(args.tau)] if args.tau is not None else [])
     # Named after --out too: runs sharing a results folder must not share part files.
     files = {k: out_path.with_name(f".part_{out_path.stem}_{algo}_{k}.json") for k in parts}
-    procs = {k: subprocess.Popen([sys.executable, __file__, *v, *common, "--out",
-                                  str(files[k])]) for k, v in parts.items()}
+    procs = {k: popen_module(__spec__.name, *v, *common, "--out", str(files[k]))
+             for k, v in parts.items()}
     for p_ in procs.values():
         p_.wait()
     results = {k: json.loads(f.read_text()) for k, f in files.items() if f.exists()}
@@ -287,15 +277,14 @@ def main(argv=None):
     p.add_argument("--worker", choices=["fh", "pp"], help=argparse.SUPPRESS)
     p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # Ray on 127.0.0.1
+    set_env_defaults()
     if args.worker:
         return worker(args)
     import rllib_roma  # noqa: F401
 
     out_path = Path(args.out)
     previous = json.loads(out_path.read_text()) if args.resume and out_path.exists() else {}
-    out = {"command": "python benchmarks/" + " ".join([Path(sys.argv[0]).name] + sys.argv[1:]),
+    out = {"command": command(),
            "date": datetime.now(UTC).isoformat(timespec="seconds"), **env_info(),
            "args": vars(args), "status": "running",
            "settings": {a: SETTINGS[a] for a in args.algos},

@@ -10,11 +10,11 @@
   Predator-Prey 3v1 (prey touches per episode: trained predators vs the scripted prey,
   and the scripted predators vs the trained prey).
 
-    python benchmarks/learn_new_envs.py box spread --parallel 2 --episodes 2000   # as measured
-    python benchmarks/learn_new_envs.py spread --sizes 3 --seeds 0 --episodes 500
-    python benchmarks/learn_new_envs.py --summarize-only
+    python -m benchmarks.learn_new_envs box spread --parallel 2 --episodes 2000   # as measured
+    python -m benchmarks.learn_new_envs spread --sizes 3 --seeds 0 --episodes 500
+    python -m benchmarks.learn_new_envs --summarize-only
 
-Each run is its own process (own Ray, one CPU, `worker_process.py`), ``--parallel`` at a
+Each run is its own process (own Ray, one CPU, `benchmarks/lib/workers.py`), ``--parallel`` at a
 time; a run's result is saved as soon as it ends, and runs already in
 ``benchmarks/results/learn_new_envs.json`` are skipped (rerun the same command to go on).
 Settings: RoMA's defaults (paper VI.B) except one local env runner with 4 envs and ε
@@ -26,16 +26,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.lib import RESULTS, plotting
+from benchmarks.lib.evaluation import EVAL_SEED
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.workers import init_worker, run_module, set_env_defaults
+
 OUT = RESULTS / "learn_new_envs.json"
-EVAL_SEED = 10_000
 BOX_FH = {"num_green": 2, "num_red": 2, "continuous_actions": True}
 BOX_PP = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2, "continuous_actions": True}
 
@@ -149,12 +151,7 @@ def evaluate_run(run, module, args) -> dict:
 
 
 def worker(args) -> None:
-    import torch
-
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
+    init_worker()
     run = json.loads(args.worker_run)
     algo = build(run, args)
     module = algo.learner_group._learner.module
@@ -210,11 +207,7 @@ def summarize(data: dict) -> dict:
 
 
 def plot(data: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = plotting.pyplot()
     panels = sorted({k.split("/")[0] for k in data["runs"]})
     if not panels:
         return
@@ -246,8 +239,7 @@ def plot(data: dict, path: Path) -> None:
         ax.set_title(panel)
         ax.set_xlabel("training episodes")
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    plotting.save(fig, path)
 
 
 def save(data: dict, out: Path) -> None:
@@ -278,9 +270,7 @@ def main() -> None:
     bad = sorted(set(args.experiments) - {"spread", "box"})
     if bad:
         p.error(f"unknown experiment(s) {bad}; allowed: spread, box")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    from run_metadata import base_metadata
-
+    set_env_defaults()
     out = args.results
     data = json.loads(out.read_text()) if out.exists() else {"runs": {}, "anchors": {}}
     if args.summarize_only:
@@ -298,14 +288,10 @@ def main() -> None:
     print(f"{len(todo)} runs to go", flush=True)
 
     def one(run):
-        import subprocess
-        import sys
-
         part = RESULTS / f".part_learn_new_envs_{run['key'].replace('/', '_')}.json"
         common = ["--episodes", str(args.episodes), "--eval-every", str(args.eval_every),
                   "--eval-episodes", str(args.eval_episodes)]
-        subprocess.run([sys.executable, __file__, "--worker-run", json.dumps(run), *common,
-                        "--out", str(part)], check=True)
+        run_module(__spec__.name, "--worker-run", json.dumps(run), *common, "--out", str(part))
         res = json.loads(part.read_text())
         part.unlink()
         return run, res

@@ -1,7 +1,8 @@
 """Throughput of RoMA's pieces against team size, all in one run (issue 9).
 
-    python benchmarks/throughput.py                       # 2g2r, 4g4r, 8g8r, 16g16r
-    python benchmarks/throughput.py --sizes 2 8 --repeats 3
+    python -m benchmarks.throughput                       # 2g2r, 4g4r, 8g8r, 16g16r
+    python -m benchmarks.throughput --sizes 2 8 --repeats 3
+    PYTHONPATH=<other checkout>:. python -P -m benchmarks.throughput --out ...  # a baseline
 
 Per size (Finding Home, ``n`` green + ``n`` red, capacity max(8, n) — the env default 8 is
 what a README user gets at 2g2r), one process, ``--torch-threads`` (1) in the driver,
@@ -36,18 +37,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from run_metadata import base_metadata  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.workers import set_env_defaults
 
 
 def env_config(n):
@@ -224,11 +222,9 @@ def measure(n, args):
 def plot(out, baseline=None):
     """Cost against N; ``baseline`` (another run's JSON, e.g. v0.4): its update and full
     training in grey for before/after."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import matplotlib.ticker
+
+    plt = pyplot()
 
     rows = sorted(out["sizes"].values(), key=lambda r: r["agents"])
     n = np.array([r["agents"] for r in rows], float)
@@ -259,9 +255,7 @@ def plot(out, baseline=None):
     ax.set_ylabel("ms")
     ax.set_title("RoMA cost against team size (batch 1024, 1 torch thread)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(RESULTS / "throughput.png", dpi=110)
-    plt.close(fig)
+    save(fig, RESULTS / "throughput.png")
 
 
 def main(argv=None):
@@ -288,8 +282,7 @@ def main(argv=None):
         from rllib_roma import RoMAConfig
 
         args.num_envs = RoMAConfig().num_envs_per_env_runner
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    set_env_defaults()
     import ray
     import torch
 

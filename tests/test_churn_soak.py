@@ -4,12 +4,8 @@ leaves through the Python API, schedule entries, dropout 0.2, overlapping few-sh
 phases; every iteration's invariants hold."""
 
 import json
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import churn_soak  # noqa: E402
+from benchmarks import churn_soak
 
 
 def test_short_churn_soak_keeps_every_invariant(ray_session, tmp_path):

@@ -1,15 +1,11 @@
-"""What the reproduction records about a model besides its score (benchmarks/model_probes.py)."""
+"""What the reproduction records about a model besides its score (benchmarks/lib/probes.py)."""
 
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from model_probes import embedding_distances  # noqa: E402
+from benchmarks.lib.probes import embedding_distances
 
 
 class FakeMultiModule(dict):

@@ -1,17 +1,13 @@
 """The reproduction's bookkeeping: caps, lower bounds, ratios and verdicts are functions of
-the runs' JSON (benchmarks/reproduce.py, reproduce_report.py), and each can come out either
-way."""
+the runs' JSON (benchmarks/reproduction/reproduce.py, reproduce_report.py), and each can come
+out either way."""
 
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import reproduce  # noqa: E402
-import reproduce_report as report  # noqa: E402
+from benchmarks.reproduction import reproduce
+from benchmarks.reproduction import reproduce_report as report
 
 
 def run(episodes, cap=3000, final=0.8, team=1.0):

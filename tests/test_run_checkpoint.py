@@ -1,21 +1,17 @@
 """A benchmark run stopped by SIGTERM saves itself and the same command continues it
-(benchmarks/run_checkpoint.py): the continued run's curve, episode count and seconds go on
-from the stopped run's, as if it had not stopped. Fakes stand in for the algorithm (RLlib's
-own checkpoint exactness is tests/test_resume.py)."""
+(benchmarks/reproduction/run_checkpoint.py): the continued run's curve, episode count and
+seconds go on from the stopped run's, as if it had not stopped. Fakes stand in for the
+algorithm (RLlib's own checkpoint exactness is tests/test_resume.py)."""
 
 import json
 import os
 import signal
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-import reproduce_runs  # noqa: E402
-import run_checkpoint  # noqa: E402
+from benchmarks.reproduction import reproduce_runs, run_checkpoint
 
 
 class FakeAlgo:

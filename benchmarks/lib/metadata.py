@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from benchmarks.lib import REPO
 
 
 def versions() -> dict[str, str]:
@@ -55,9 +55,17 @@ def git_info(repo: Path = REPO) -> dict:
         return {"commit": None, "dirty": None}
 
 
+def command() -> str:
+    """The command line as typed: ``python -m benchmarks.x ...`` for a module (its
+    ``sys.argv[0]`` is the file's full path, which names no command)."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    head = ["python", "-m", spec.name] if spec is not None else ["python", sys.argv[0]]
+    return shlex.join([*head, *sys.argv[1:]])
+
+
 def base_metadata() -> dict:
     return {
-        "command": shlex.join(["python", *sys.argv]),
+        "command": command(),
         "argv": sys.argv,
         "python_executable": sys.executable,
         "versions": versions(),

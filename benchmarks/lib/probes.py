@@ -9,6 +9,8 @@ import hashlib
 
 import numpy as np
 
+from benchmarks.lib.plotting import pyplot, save
+
 
 def module_of(algo):
     return algo.learner_group._learner.module
@@ -95,11 +97,7 @@ def old_selectors_by_type(sel, newcomers) -> dict:
 def plot_selector_scatter(runs, title: str, path) -> None:
     """The paper's Fig. 7: every agent's selectors after softmax (block 0 vs block 1
     weight, jittered), coloured by true team; newcomers as outlined triangles."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rng = np.random.default_rng(0)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     for ax, net, name in ((axes[0], "value", "(a) value candidate selectors"),
@@ -118,6 +116,4 @@ def plot_selector_scatter(runs, title: str, path) -> None:
     axes[1].scatter([], [], c="gray", marker="^", edgecolors="black", label="newcomer")
     axes[1].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path)

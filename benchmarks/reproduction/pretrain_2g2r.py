@@ -1,11 +1,12 @@
 """Stage 1 of the reproduction: train the models that joins start from, one per seed.
 
-    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000
-    python benchmarks/pretrain_2g2r.py --algo MATD3Attention --seeds 0 1 2   # baselines' models
-    python benchmarks/pretrain_2g2r.py --algo MAAC --seeds 0 1 2
-    python benchmarks/pretrain_2g2r.py --env predator_prey --episodes 6000 --seeds 0 1 2 3 4
+    python -m benchmarks.reproduction.pretrain_2g2r --seeds 0 1 2 --episodes 2000
+    python -m benchmarks.reproduction.pretrain_2g2r --algo MATD3Attention --seeds 0 1 2
+    python -m benchmarks.reproduction.pretrain_2g2r --algo MAAC --seeds 0 1 2
+    python -m benchmarks.reproduction.pretrain_2g2r --env predator_prey --episodes 6000 \
+        --seeds 0 1 2 3 4
 
-Same settings as the fixed-team benchmark (`learn_fixed_team.py`: RoMAConfig defaults, 4
+Same settings as the fixed-team benchmark (`benchmarks/learn_fixed_team.py`: RoMAConfig defaults, 4
 envs per runner). Saves each seed's learner module weights (numpy state of every module,
 ``__shared__`` included) to ``benchmarks/results/.pretrained/2g2r_seed<s>.pkl``
 (gitignored: a weight dump is an artifact, not a result) and the seed's greedy normalized
@@ -19,68 +20,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pickle
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from run_metadata import base_metadata  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
-PRETRAINED = RESULTS / ".pretrained"
-FH_2G2R = {"num_green": 2, "num_red": 2, "capacity": 8}
-PP_3V1 = {"num_predators": 3, "num_prey": 1, "num_obstacles": 2, "capacity": 8}
-#: env -> (setting name, env_config) of the pretrained models
-SETTINGS = {"finding_home": ("2g2r", FH_2G2R), "predator_prey": ("3v1", PP_3V1)}
-
-
-#: model name -> (config class in `rllib_roma`, training settings): the algorithms, and
-#: the paper's two ablations of RoMA (Fig. 6).
-MODELS = {
-    "RoMA": ("RoMAConfig", {}),
-    "MATD3Attention": ("MATD3AttentionConfig", {}),
-    "MAAC": ("MAACConfig", {}),
-    "RoMANoEmbedding": ("RoMAConfig", {"use_id_embedding": False}),
-    "RoMANoEnsembleHeads": ("RoMAConfig", {"ensemble_heads": False}),
-}
-ALGOS = tuple(MODELS)
-
-
-def weights_path(seed: int, tag: str = "", algo: str = "RoMA", setting: str = "2g2r") -> Path:
-    name = "" if algo == "RoMA" else f"_{algo}"
-    return PRETRAINED / f"{setting}{name}{tag}_seed{seed}.pkl"
-
-
-def model_config(algo: str):
-    """A fresh config of the model ``algo`` (a key of `MODELS`), with its settings."""
-    import rllib_roma
-
-    if algo not in MODELS:
-        raise ValueError(f"algo {algo!r} unknown; allowed: {ALGOS}")
-    cls, training = MODELS[algo]
-    return getattr(rllib_roma, cls)().training(**training)
-
-
-def model_score(module, env: str, episodes: int) -> dict:
-    """Finding Home: the greedy team return and its normalized score. Predator-Prey:
-    touches per episode of the trained predators against the scripted prey, and of the
-    scripted predators against the trained prey (the paper's Table I counts touches)."""
-    from rllib_roma.anchors import normalized_score
-    from rllib_roma.evaluation import evaluate
-
-    setting, env_config = SETTINGS[env]
-    if env == "finding_home":
-        ret = evaluate(module, env, env_config, episodes=episodes)["team_return"]["green"]
-        return {"greedy_team_return": ret,
-                "normalized_score": normalized_score(env, setting, ret)}
-    return {"touches_trained_predators_vs_scripted_prey": evaluate(
-                module, env, env_config, episodes=episodes, scripted_teams=("prey",))["touches"],
-            "touches_scripted_predators_vs_trained_prey": evaluate(
-                module, env, env_config, episodes=episodes,
-                scripted_teams=("predator",))["touches"]}
+from benchmarks.lib import RESULTS
+from benchmarks.lib.evaluation import model_score
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.models import ALGOS, PRETRAINED, SETTINGS, model_config, weights_path
+from benchmarks.lib.workers import init_worker, set_env_defaults
 
 
 def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
@@ -129,14 +76,10 @@ def main(argv=None):
     p.add_argument("--eval-every", type=int, default=500,
                    help="episodes between greedy evaluations (20 episodes) of the curve")
     args = p.parse_args(argv)
+    set_env_defaults()
     import ray
-    import torch
 
-    import rllib_roma  # noqa: F401
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
+    init_worker()
     name = "" if args.algo == "RoMA" else f"_{args.algo}"
     setting = SETTINGS[args.env][0]
     path = RESULTS / f"pretrain_{setting}{name}{args.tag}.json"
@@ -155,6 +98,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # Ray on 127.0.0.1
     main()

@@ -1,12 +1,12 @@
 """Reproduce the paper's experiments against fixed, absolute targets (docs/reproduction.md).
 
-    python benchmarks/reproduce.py fig4a_3g3r            # one experiment
-    python benchmarks/reproduce.py --all                 # every experiment, in order
-    python benchmarks/reproduce.py --summarize-only      # tables, verdicts, PNGs again
+    python -m benchmarks.reproduction.reproduce fig4a_3g3r         # one experiment
+    python -m benchmarks.reproduction.reproduce --all              # every experiment, in order
+    python -m benchmarks.reproduction.reproduce --summarize-only   # tables, verdicts, PNGs
 
-Needs the 2g2r models (`benchmarks/pretrain_2g2r.py --algo A --seeds ...`: RoMA for every
-join, MATD3Attention / MAAC for their transfer runs, RoMANoEmbedding / RoMANoEnsembleHeads
-for Fig. 6); it names the missing command otherwise.
+Needs the 2g2r models (`python -m benchmarks.reproduction.pretrain_2g2r --algo A --seeds
+...`: RoMA for every join, MATD3Attention / MAAC for their transfer runs, RoMANoEmbedding /
+RoMANoEnsembleHeads for Fig. 6); it names the missing command otherwise.
 
 Rules (the issue's, written out in docs/reproduction.md):
 * joins are judged on the **newcomer score**; the target is 0.9 × the seed's old-agent
@@ -28,22 +28,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import subprocess
-import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
+from benchmarks.reproduction.reproduce_report import finish, markdown
+from benchmarks.reproduction.run_checkpoint import INFLIGHT, STOPPED_RC, run_key
 
-from reproduce_report import finish, markdown  # noqa: E402
-from run_checkpoint import INFLIGHT, STOPPED_RC, run_key  # noqa: E402
-from run_metadata import base_metadata  # noqa: E402
-from worker_process import run_worker  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 OUT = RESULTS / "reproduction.json"
 
 #: experiment -> what it runs. "roma": RoMA's methods (they set the cap); "others": the
@@ -103,7 +99,7 @@ def same_as_few_shot(entry, size, seed) -> dict | None:
     """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
     same seed, the same settings and the same frozen set until then. Where Few-Shot reached
     the target before 1000 episodes, that run is Few-Shot + Fine-Tune's as well."""
-    from reproduce_runs import FINE_TUNE_AFTER
+    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER
 
     run = entry["runs"].get(size, {}).get("few_shot", {}).get(str(seed))
     if run and run["episodes_to_target"] is not None \
@@ -115,14 +111,15 @@ def same_as_few_shot(entry, size, seed) -> dict | None:
 
 # ---------------------------------------------------------------------------- worker
 def worker(args):
-    import torch
-    from reproduce_runs import join_run, leave_run, old_agent_level, pp_cross, pp_run
+    from benchmarks.reproduction.reproduce_runs import (
+        join_run,
+        leave_run,
+        old_agent_level,
+        pp_cross,
+        pp_run,
+    )
 
-    import rllib_roma  # noqa: F401
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
+    init_worker()
     kind, method = args.worker.split(":")
     if kind == "pp":
         out = pp_run(method, args.worker_size, args.worker_seed, args.pp_stages, args)
@@ -178,7 +175,7 @@ class Driver:
 
     def run(self, kind, method, seed, size=None, target=None, cap=None) -> dict:
         extra = ["--target", repr(target), "--cap", str(cap)] if target is not None else []
-        return run_worker(__file__, "reproduce", f"{kind}:{method}", size, seed,
+        return run_worker(__spec__.name, "reproduce", f"{kind}:{method}", size, seed,
                           self.common + extra)
 
     def targets(self):
@@ -344,7 +341,8 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--checkpoint-minutes", type=float, default=30,
                    help="a join run saves itself this often (and on SIGTERM) and a later "
-                        "command continues it (benchmarks/run_checkpoint.py); 0: only on "
+                        "command continues it (benchmarks/reproduction/run_checkpoint.py); "
+                        "0: only on "
                         "SIGTERM")
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(OUT))
@@ -354,14 +352,11 @@ def main(argv=None):
     p.add_argument("--docs", metavar="FILE.md",
                    help="with --summarize-only: put the markdown tables into FILE.md, "
                         "between its <!-- results:start --> and <!-- results:end --> lines")
-    p.add_argument("--worker", help=argparse.SUPPRESS)
-    p.add_argument("--worker-size", help=argparse.SUPPRESS)
-    p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
+    add_worker_args(p)
     p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     p.add_argument("--cap", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")   # Ray on 127.0.0.1
+    set_env_defaults()
     if args.worker:
         return worker(args)
     if args.eval_every > 50:

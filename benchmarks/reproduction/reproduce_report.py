@@ -11,6 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.lib.evaluation import median_range
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.probes import old_selectors_by_type, plot_selector_scatter, team_blocks
+
 PAPER = {
     "fig4a": "Few-Shot and Few-Shot + Fine-Tune reach high rewards at around 1k episodes; "
              "MAAC needs around 70k episodes and MATD3 + Attention longer: RoMA is at "
@@ -57,11 +61,6 @@ def median_can_move(values, lower, upper) -> tuple[bool, bool]:
     return bool(rise), bool(fall)
 
 
-def _median_range(values) -> dict:
-    v = np.asarray(values, float)
-    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
-
-
 #: Methods whose old agents keep their weights frozen for the whole run (a few-shot phase).
 FROZEN_OLD_AGENTS = ("few_shot", "no_embedding", "no_ensemble_heads")
 #: A relative fall of the old agents' return with random newcomers that the notes report.
@@ -104,14 +103,14 @@ def method_summary(runs: dict) -> dict:
     return {
         "episodes_to_target": {s: e for s, (e, _) in eps.items()},
         "capped": {s: lb for s, (_, lb) in eps.items()},
-        "episodes_to_target_median": _median_range([e for e, _ in eps.values()]),
+        "episodes_to_target_median": median_range([e for e, _ in eps.values()]),
         # A capped value that could lift the median makes it a lower bound.
         "median_is_lower_bound": median_can_move([e for e, _ in eps.values()],
                                                  [lb for _, lb in eps.values()],
                                                  [False] * len(eps))[0],
-        "train_seconds_to_target": _median_range(secs),
-        "final_" + key: _median_range([r["final"][key] for r in runs.values()]),
-        "final_team_score": _median_range([r["final"]["team_score"] for r in runs.values()]),
+        "train_seconds_to_target": median_range(secs),
+        "final_" + key: median_range([r["final"][key] for r in runs.values()]),
+        "final_team_score": median_range([r["final"]["team_score"] for r in runs.values()]),
         "same_as": sorted({r["same_as"] for r in runs.values() if r.get("same_as")}),
         "old_agents_drift": {s: old_agents_drift(r) for s, r in runs.items()},
     }
@@ -280,13 +279,13 @@ def table1_summary(entry: dict) -> dict:
         stages = sorted({int(k) for r in cross.values() for k in r["stages"]})
         out[size] = {}
         for st in stages:
-            row = {k: _median_range([r["stages"][str(st)][k] for r in cross.values()])
+            row = {k: median_range([r["stages"][str(st)][k] for r in cross.values()])
                    for k in CROSS}
             for m in ("ours", "scratch"):
                 for k in ("touches_vs_scripted_prey", "touches_vs_scripted_predator"):
                     vals = [r["stages"][str(st)][k] for r in by.get(m, {}).values()]
                     if vals:
-                        row[f"{m}_{k}"] = _median_range(vals)
+                        row[f"{m}_{k}"] = median_range(vals)
             row["seeds"] = len(cross)
             out[size][str(st)] = row
     return out
@@ -327,11 +326,7 @@ def verdict_table1(t: dict) -> tuple[str, str]:
 
 
 def plot_table1(t: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     sizes = sorted(t)
     fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4), squeeze=False)
     for ax, size in zip(axes[0], sizes, strict=True):
@@ -347,9 +342,7 @@ def plot_table1(t: dict, out_dir: Path) -> None:
         ax.set_ylabel("prey touches per episode (median, min–max)")
         ax.set_title(f"Predator-Prey 3v1 → {size}")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out_dir / "table1.png", dpi=110)
-    plt.close(fig)
+    save(fig, out_dir / "table1.png")
 
 
 # ---------------------------------------------------------------------------- fig 7
@@ -358,8 +351,6 @@ def selector_matches(doc: dict, sources) -> dict:
     equal its old teammates' block (``match``), and is that block also not the other
     team's (``type_recovered``: only then do the selectors tell the types apart)? And do
     the old agents themselves separate by type?"""
-    from model_probes import old_selectors_by_type, team_blocks
-
     nets = ("policy", "value")
     match, recovered, old_sep = ({n: [] for n in nets} for _ in range(3))
     n_runs = 0
@@ -405,11 +396,7 @@ def verdict_fig7(sel: dict) -> tuple[str, str]:
 
 # ---------------------------------------------------------------------------- plots
 def plot_curves(entry: dict, key: str, name: str, ylabel: str, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     sizes = list(entry["runs"])
     fig, axes = plt.subplots(1, len(sizes), figsize=(7 * len(sizes), 4.2), squeeze=False)
     for ax, size in zip(axes[0], sizes, strict=True):
@@ -431,17 +418,11 @@ def plot_curves(entry: dict, key: str, name: str, ylabel: str, out_dir: Path) ->
         ax.set_ylabel(ylabel)
         ax.set_title(f"{name}: {size}, one line per seed")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out_dir / f"{name}.png", dpi=110)
-    plt.close(fig)
+    save(fig, out_dir / f"{name}.png")
 
 
 def plot_fig5(table: dict, out_dir: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
     fig, ax = plt.subplots(figsize=(6, 4))
     for m in ("few_shot", "matd3_attention"):
@@ -468,14 +449,10 @@ def plot_fig5(table: dict, out_dir: Path) -> None:
     ax.set_ylabel("episodes to the newcomer target (median, min–max)")
     ax.set_yscale("log")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out_dir / "fig5.png", dpi=110)
-    plt.close(fig)
+    save(fig, out_dir / "fig5.png")
 
 
 def plot_fig7(doc: dict, sources, out_dir: Path) -> None:
-    from model_probes import plot_selector_scatter
-
     runs = [run for name in sources
             for by_method in doc["experiments"].get(name, {}).get("runs", {}).values()
             for run in by_method.get("few_shot", {}).values()]

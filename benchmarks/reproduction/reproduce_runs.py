@@ -14,25 +14,29 @@ or at its cap. The confirming measure is also the run's final figure.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import pickle
 import re
 import time
 
 import numpy as np
-from model_probes import embedding_distances, frozen_digest, selectors
-from pretrain_2g2r import FH_2G2R, PP_3V1, PRETRAINED, SETTINGS, model_config, weights_path
-from run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
 
-EVAL_SEED = 10_000
-CONFIRM_SEED = 20_000
-EPISODE_STEPS = 25                      # Finding Home's max_cycles
-FH_CAPACITY = FH_2G2R["capacity"]
+from benchmarks.lib.evaluation import (
+    CONFIRM_SEED,
+    EPISODE_STEPS,
+    EVAL_SEED,
+    Measure,
+    fh_config,
+    team_sizes,
+)
+from benchmarks.lib.models import FH_2G2R, PP_3V1, PRETRAINED, model_config, model_file, pretrained
+from benchmarks.lib.probes import frozen_digest, selectors
+from benchmarks.reproduction.run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
+
 FINE_TUNE_AFTER = 1000                  # paper: few-shot for 1k episodes, then fine-tune
 SCRATCH_EXPLORATION_STEPS = 50_000      # RoMAConfig's default ε schedule: 2000 episodes
 
-#: join method -> the pretrained model it starts from (`pretrain_2g2r.MODELS`; None: a
+#: join method -> the pretrained model it starts from (`benchmarks.lib.models.MODELS`; None: a
 #: fresh model at the new size) and its `dynamic_agents` settings. "few_shot": the old
 #: weights stay frozen for the whole run (its budget is set to the run's cap).
 JOIN_METHODS = {
@@ -53,47 +57,7 @@ JOIN_METHODS = {
 LEAVE_METHODS = ("roma", "scratch")
 
 
-def team_sizes(size: str) -> tuple[int, int]:
-    """"3g3r" -> (3, 3); "2g1r" -> (2, 1)."""
-    m = re.fullmatch(r"(\d+)g(\d+)r", size)
-    if not m:
-        raise ValueError(f"size {size!r} is not allowed; use '<green>g<red>r', e.g. '3g3r'")
-    return int(m.group(1)), int(m.group(2))
-
-
-def fh_config(size: str) -> dict:
-    g, r = team_sizes(size)
-    return {"num_green": g, "num_red": r, "capacity": FH_CAPACITY}
-
-
 # ---------------------------------------------------------------------------- building
-def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
-               training: dict | None = None, env: str = "finding_home"):
-    """The seed's pretrained model ``model`` (2g2r; Predator-Prey: 3v1) in a fresh
-    algorithm (empty replay; exploration at the pretraining's final ε = 0.05);
-    ``training``: more training settings."""
-    setting, env_config = SETTINGS[env]
-    path = weights_path(seed, algo=model, setting=setting)
-    if not path.exists():
-        raise SystemExit(f"no {setting} {model} model for seed {seed} ({path}); run `python "
-                         f"benchmarks/pretrain_2g2r.py --algo {model} --env {env} --seeds "
-                         f"{seed}`")
-    algo = (model_config(model).environment(env, env_config=dict(env_config))
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
-            .training(exploration_initial_epsilon=0.05, **(training or {}))
-            .dynamic_agents(**dynamic).debugging(seed=seed)).build_algo()
-    algo.load_module_weights(pickle.loads(path.read_bytes()))
-    return algo
-
-
-def model_file(model: str, seed: int, env: str = "finding_home") -> dict:
-    """Which weights file a run started from, by content: the files are regenerated on a
-    fresh machine, and one pretrained before modules were built in slot order (see the
-    CHANGELOG) differs from its regenerated twin."""
-    path = weights_path(seed, algo=model, setting=SETTINGS[env][0])
-    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
-
-
 def scratch(size: str, seed: int, num_envs: int, cap: int):
     """A fresh RoMA model at ``size`` with RoMAConfig's defaults, as a user would train
     it; its ε schedule ends by half its budget (the default 2000 episodes, or less)."""
@@ -110,47 +74,6 @@ def newcomers_of(algo) -> list[str]:
     """The agents beyond the 2g2r team (for scratch: the same slots, trained from zero)."""
     return [a for a in algo.dynamic_agents.members
             if int(a.rsplit("_", 1)[1]) >= FH_2G2R["num_green"]]
-
-
-# ---------------------------------------------------------------------------- measures
-def team_anchors(size: str, episodes: int, seed: int) -> tuple[float, float]:
-    """(R_random, R_scripted): the team return at ``size`` with every agent random /
-    scripted, on the same fixed seeds as the measure (so the team score of a size that
-    `benchmarks/anchors.py` does not cover is defined the same way)."""
-    from rllib_roma.anchors import anchors_on_seeds
-
-    return anchors_on_seeds("finding_home", fh_config(size), episodes, seed)["green"]
-
-
-class Measure:
-    """Newcomer score and team score of an algorithm's greedy policy at its roster
-    (no newcomers: the team score alone)."""
-
-    def __init__(self, algo, size: str, newcomers=()):
-        self.algo, self.size, self.newcomers = algo, size, list(newcomers)
-        self.anchors = {}                       # (episodes, seed) -> team anchors
-
-    def __call__(self, episodes: int, seed: int) -> dict:
-        from rllib_roma.evaluation import newcomer_score, play_episodes
-
-        module = self.algo.learner_group._learner.module
-        env_config = {**fh_config(self.size), "members": self.algo.dynamic_agents.members}
-        if (episodes, seed) not in self.anchors:
-            self.anchors[episodes, seed] = team_anchors(self.size, episodes, seed)
-        lo, hi = self.anchors[episodes, seed]
-        if self.newcomers:
-            ns = newcomer_score(module, "finding_home", env_config, self.newcomers,
-                                episodes=episodes, seed=seed)
-            team = ns["returns"]["module"]
-            out = {"newcomer_score": ns["score"], "newcomer_returns": ns["returns"]}
-            distances = embedding_distances(module, self.newcomers)
-            if distances is not None:
-                out["embedding_distances"] = distances
-        else:
-            team = float(np.mean(play_episodes(module, "finding_home", env_config, episodes,
-                                               seed)["team_return"]["green"]))
-            out = {}
-        return {**out, "team_return": team, "team_score": (team - lo) / (hi - lo)}
 
 
 def run_to_target(algo, measure, key: str, target: float, cap: int, args, label: str,

@@ -9,7 +9,7 @@ its loop state (curve so far, seconds so far) when it gets SIGTERM, and every
 ``--checkpoint-minutes``. The next worker with the same run key (method, size, seed,
 target, cap) finds it and goes on. The folder is gitignored and removed when the run ends.
 
-    pkill -TERM -f "benchmarks/reproduce.py"     # stop: each worker saves, then exits
+    pkill -TERM -f "benchmarks.reproduction.reproduce"   # stop: each worker saves, exits
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import json
 import shutil
 import signal
 import time
-from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.lib import RESULTS
+
 INFLIGHT = RESULTS / ".pretrained" / "inflight"
 
 #: A worker's exit status after it saved its run on SIGTERM (the driver leaves the run out).

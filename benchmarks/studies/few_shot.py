@@ -1,7 +1,7 @@
 """Does the few-shot phase teach a newcomer, without being told its type? (paper V, Fig. 7)
 
-    python benchmarks/pretrain_2g2r.py --seeds 0 1 2 --episodes 2000      # stage 1
-    python benchmarks/few_shot.py --seeds 0 1 2 --sizes 3g3r 4g4r          # stage 2
+    python -m benchmarks.reproduction.pretrain_2g2r --seeds 0 1 2 --episodes 2000  # stage 1
+    python -m benchmarks.studies.few_shot --seeds 0 1 2 --sizes 3g3r 4g4r          # stage 2
 
 Each seed's 2g2r model (stage 1) gets one (→ 3g3r) or two (→ 4g4r) green and red
 newcomers. The shared weights and the old agents stay bitwise frozen for the whole run
@@ -31,29 +31,26 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from model_probes import (  # noqa: E402
+from benchmarks.lib import RESULTS
+from benchmarks.lib.evaluation import EVAL_SEED, Measure
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.models import FH_2G2R, pretrained, require_models, weights_path
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.probes import (
     frozen_digest,
     old_selectors_by_type,
     plot_selector_scatter,
     selector_match,
     selectors,
 )
-from pretrain_2g2r import FH_2G2R, weights_path  # noqa: E402
-from reproduce_runs import EVAL_SEED, Measure, pretrained  # noqa: E402
-from run_metadata import base_metadata  # noqa: E402
-from worker_process import run_worker  # noqa: E402
+from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
-RESULTS = Path(__file__).resolve().parent / "results"
 SIZES = {"3g3r": 1, "4g4r": 2}           # agents that join per team
 OLD_PAIR = ("green_0", "red_0")          # the two old agents of the old-agent level
 
@@ -141,13 +138,7 @@ def few_shot_run(variant, size, seed, args):
 
 
 def worker(args):
-    import torch
-
-    import rllib_roma  # noqa: F401
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
+    init_worker()
     if args.worker == "old_level":
         out = old_agent_level(args.worker_seed, args.final_eval_episodes)
     else:
@@ -204,11 +195,7 @@ def summarize(out, budget):
 def plot(out, stem="few_shot"):
     """``<stem>_<size>.png`` (newcomer score curves) and the selector scatter
     (``selectors.png`` for the main results, else ``<stem>_selectors.png``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     for size, by_variant in out["runs"].items():
         fig, ax = plt.subplots(figsize=(7, 4))
         for variant, by_seed in sorted(by_variant.items()):
@@ -224,9 +211,7 @@ def plot(out, stem="few_shot"):
         ax.set_ylabel("newcomer score")
         ax.set_title(f"2g2r → {size}: newcomers (median, min–max over seeds)")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(RESULTS / f"{stem}_{size}.png", dpi=110)
-        plt.close(fig)
+        save(fig, RESULTS / f"{stem}_{size}.png")
 
     # Fig. 7: every agent's selectors after softmax, coloured by true team.
     runs = [r for by_v in out["runs"].values() for v, by_s in by_v.items()
@@ -240,7 +225,8 @@ def plot(out, stem="few_shot"):
 
 def pretrained_selectors(tags, seeds):
     """Softmax selectors of the stage-1 models, per weights tag ("" = default training;
-    "_sel" = `pretrain_2g2r.py --selector-lr 0.01 --tag _sel`), and whether the old
+    "_sel" = `python -m benchmarks.reproduction.pretrain_2g2r --selector-lr 0.01 --tag
+    _sel`), and whether the old
     agents' policy / value selectors separate by team (argmax)."""
     import pickle
 
@@ -282,12 +268,9 @@ def main(argv=None):
     p.add_argument("--pretrained-selectors", nargs="+", metavar="TAG",
                    help="only write the stage-1 models' selectors for these weight tags "
                         "('' = default) to results/selectors_pretrained.json")
-    p.add_argument("--worker", help=argparse.SUPPRESS)
-    p.add_argument("--worker-size", help=argparse.SUPPRESS)
-    p.add_argument("--worker-seed", type=int, help=argparse.SUPPRESS)
+    add_worker_args(p)
     args = p.parse_args(argv)
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    set_env_defaults()
     if args.worker:
         return worker(args)
     if args.pretrained_selectors is not None:
@@ -301,10 +284,7 @@ def main(argv=None):
     out = json.loads(path.read_text()) if path.exists() else {}
     if args.summarize_only:
         return finish(out, path)
-    missing = [s for s in args.seeds if not weights_path(s).exists()]
-    if missing:
-        raise SystemExit(f"no 2g2r model for seeds {missing}; run `python benchmarks/"
-                         f"pretrain_2g2r.py --seeds {' '.join(map(str, missing))}`")
+    require_models(args.seeds)
     for key, value in (("episodes", args.episodes),
                        ("final_eval_episodes", args.final_eval_episodes)):
         if out and out.get("settings", {}).get(key) != value:
@@ -332,7 +312,7 @@ def main(argv=None):
 
     def run(job):
         variant, size, seed = job
-        result = run_worker(__file__, "few_shot", variant, size, seed, common)
+        result = run_worker(__spec__.name, "few_shot", variant, size, seed, common)
         if variant == "old_level":
             out["old_agents"][str(seed)] = result
         else:

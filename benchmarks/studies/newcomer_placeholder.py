@@ -7,7 +7,7 @@ the driver from the episodes themselves (each agent's steps whose module was the
 placeholder), per newcomer, for the local env runner and for 2 remote env runners (which
 sample while the learner updates, so their samples are one cycle old).
 
-    python benchmarks/newcomer_placeholder.py            # both set-ups, seeds 0 1 2
+    python -m benchmarks.studies.newcomer_placeholder     # both set-ups, seeds 0 1 2
 
 Writes `benchmarks/results/newcomer_placeholder.json` (no plot: a table of numbers).
 """
@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.workers import set_env_defaults
+
 TINY = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
             value_feature_dim=8, block_hidden_dim=8)
 
@@ -68,9 +69,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=60)
     p.add_argument("--arrival-prob", type=float, default=0.5)
     args = p.parse_args()
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    from run_metadata import base_metadata
-
+    set_env_defaults()
     from rllib_roma.ray_setup import init_ray
 
     init_ray(num_cpus=2, logging_level="ERROR", log_to_driver=False)

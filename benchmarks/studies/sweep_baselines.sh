@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
 # The baselines' parity sweep (issue 10): one seed, Finding Home 2g2r, 2000 episodes, each
-# point a separate learn_fixed_team.py run, all in parallel. MATD3Attention: learning rate
+# point a separate benchmarks.learn_fixed_team run, all in parallel. MATD3Attention: learning rate
 # (actor = critic) 3e-4 / 1e-3 / 3e-3 / 1e-2; MAAC: tau 1e-3 (MAAC's) / 3e-3 / 1e-2 / 3e-2
 # (the last of each added when the first three put the best at the edge).
-#   ONLY='lr1e-2|tau3e-2' benchmarks/sweep_baselines.sh     # some points only
-# Results: benchmarks/results/sweep/<point>.log/.json; summary: benchmarks/sweep_summary.py
+#   bash benchmarks/studies/sweep_baselines.sh                              # every point
+#   ONLY='lr1e-2|tau3e-2' bash benchmarks/studies/sweep_baselines.sh        # some points only
+# Results: benchmarks/results/sweep/<point>.log/.json;
+# summary: python -m benchmarks.studies.sweep_summary
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."      # the repository root: `python -m benchmarks...` imports
 export RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0
 run() {  # name, extra args...
   local name=$1; shift
   [[ "$name" =~ ${ONLY:-.} ]] || return 0
-  .venv/bin/python benchmarks/learn_fixed_team.py --seeds 0 --episodes "${EPISODES:-2000}" \
+  .venv/bin/python -m benchmarks.learn_fixed_team --seeds 0 --episodes "${EPISODES:-2000}" \
     --eval-every 250 --pp-episodes 0 --out "benchmarks/results/sweep/$name.json" "$@" \
     > "benchmarks/results/sweep/$name.log" 2>&1 &
 }

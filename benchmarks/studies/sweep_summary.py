@@ -1,23 +1,27 @@
-"""Summary of the baselines' parity sweep (`benchmarks/sweep_baselines.sh`): one line per
+"""Summary of the baselines' parity sweep (`benchmarks/studies/sweep_baselines.sh`): one line per
 point, episodes to a normalized score of 0.8 and the final score, and the chosen point
 per algorithm (fewest episodes to 0.8; ties: higher final score). Writes
 `benchmarks/results/sweep/summary.json` and `summary.png`.
 
 Each point is read from its run's log (`results/sweep/<point>.log`: the evaluation lines
-`learn_fixed_team.py` prints, one process per point). The first sweep's per-point JSON
+`benchmarks/learn_fixed_team.py` prints, one process per point). The first sweep's per-point JSON
 files were overwritten by one another (their runs shared part-file names, fixed since),
 so the logs are the record.
 
-    python benchmarks/sweep_summary.py
+    python -m benchmarks.studies.sweep_summary
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 from pathlib import Path
 
-SWEEP = Path(__file__).resolve().parent / "results" / "sweep"
+from benchmarks.lib import RESULTS
+from benchmarks.lib.plotting import pyplot, save
+
+SWEEP = RESULTS / "sweep"
 
 
 LINE = re.compile(r"\[(\S+) FH seed (\d+)\] episodes\s+(\d+)\s+train\s+(\d+)s\s+"
@@ -39,7 +43,8 @@ def read_point(path: Path) -> dict:
             "final_normalized_score": curve[-1][1] if curve else None, "curve": curve}
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     points = [read_point(p) for p in sorted(SWEEP.glob("*.log"))]
     chosen = {}
     for p in points:
@@ -57,11 +62,7 @@ def main():
               f"to 0.8: {p['episodes_to_0.8']}  final {p['final_normalized_score']:.3f}")
     print("chosen:", out["chosen"])
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, algo in zip(axes, ("MATD3Attention", "MAAC"), strict=True):
         for p in points:
@@ -73,8 +74,7 @@ def main():
         ax.set_xlabel("training episodes")
         ax.legend()
     axes[0].set_ylabel("normalized score (greedy, 20 episodes)")
-    fig.tight_layout()
-    fig.savefig(SWEEP / "summary.png", dpi=110)
+    save(fig, SWEEP / "summary.png")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Where does a trained RoMA agent keep its type: in its ID embedding or its selectors?
 
-    python benchmarks/type_carrier.py --seeds 0 1 2          # after pretrain_2g2r.py
+    python -m benchmarks.studies.type_carrier --seeds 0 1 2     # after pretrain_2g2r
 
 The paper's Fig. 7 shows the selectors settling on an agent's type. Here (issue 8) the
 selectors of the 2g2r models stay near uniform, so this checks directly what makes an
@@ -17,19 +17,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.models import pretrained, require_models
+from benchmarks.lib.plotting import pyplot, save
+from benchmarks.lib.workers import init_worker, set_env_defaults
 
-from pretrain_2g2r import weights_path  # noqa: E402
-from reproduce_runs import pretrained  # noqa: E402
-from run_metadata import base_metadata  # noqa: E402
-
-RESULTS = Path(__file__).resolve().parent / "results"
 PAIRS = (("green_0", "red_0"), ("red_0", "green_0"))
 #: swap -> the agent parameters taken from the other team's agent
 SWAPS = {"none": (), "embedding": ("policy_embedding",), "selector": ("policy_selector",),
@@ -66,11 +62,7 @@ def measure(seed, episodes):
 
 
 def plot(out):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     seeds = sorted(out["seeds"])
     width = 0.8 / len(SWAPS)
@@ -85,9 +77,7 @@ def plot(out):
     ax.set_ylabel("newcomer score of that agent")
     ax.set_title("2g2r models: which part of an agent carries its type")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(RESULTS / "type_carrier.png", dpi=110)
-    plt.close(fig)
+    save(fig, RESULTS / "type_carrier.png")
 
 
 def main(argv=None):
@@ -95,20 +85,11 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=40)
     args = p.parse_args(argv)
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    missing = [s for s in args.seeds if not weights_path(s).exists()]
-    if missing:
-        raise SystemExit(f"no 2g2r model for seeds {missing}; run `python benchmarks/"
-                         f"pretrain_2g2r.py --seeds {' '.join(map(str, missing))}`")
+    set_env_defaults()
+    require_models(args.seeds)
     import ray
-    import torch
 
-    import rllib_roma  # noqa: F401
-    from rllib_roma.ray_setup import init_ray
-
-    torch.set_num_threads(1)
-    init_ray(num_cpus=1, logging_level="ERROR", log_to_driver=False)
+    init_worker()
     out = {**base_metadata(), "settings": {"episodes": args.episodes, "swaps": SWAPS},
            "seeds": {str(s): measure(s, args.episodes) for s in args.seeds}}
     out["median"] = {swap: float(np.median([out["seeds"][s][a][swap]

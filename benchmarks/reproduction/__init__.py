@@ -1,0 +1,1 @@
+"""The paper's reproduction (docs/reproduction.md): pretraining, the experiments, their report."""
