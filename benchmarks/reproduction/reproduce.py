@@ -35,12 +35,14 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from benchmarks.lib import RESULTS
+from benchmarks.lib.markdown import has_block, replace_block
 from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 from benchmarks.reproduction.reproduce_report import finish, markdown
 from benchmarks.reproduction.run_checkpoint import INFLIGHT, STOPPED_RC, run_key
 
 OUT = RESULTS / "reproduction.json"
+DOCS_BLOCK = "reproduction"           # the marker name of the tables in docs/reproduction.md
 
 #: experiment -> what it runs. "roma": RoMA's methods (they set the cap); "others": the
 #: methods held to the cap; "sizes": the team sizes after the change.
@@ -309,12 +311,13 @@ class Driver:
 
 
 def write_docs(path: Path, tables: str) -> None:
-    start, end = "<!-- results:start -->", "<!-- results:end -->"
+    """The tables between the file's ``reproduction`` markers (`benchmarks.results_doc`
+    checks that they stay what the JSON gives)."""
     text = path.read_text()
-    if start not in text or end not in text:
-        raise SystemExit(f"{path} has no {start} ... {end} lines to put the tables between")
-    head, rest = text.split(start, 1)
-    path.write_text(f"{head}{start}\n{tables}\n{end}{rest.split(end, 1)[1]}")
+    if not has_block(text, DOCS_BLOCK):
+        raise SystemExit(f"{path} has no <!-- generated: {DOCS_BLOCK} --> ... <!-- /generated: "
+                         f"{DOCS_BLOCK} --> lines to put the tables between")
+    path.write_text(replace_block(text, DOCS_BLOCK, tables))
 
 
 def main(argv=None):
@@ -351,7 +354,7 @@ def main(argv=None):
                    help="with --summarize-only: also print the tables as markdown")
     p.add_argument("--docs", metavar="FILE.md",
                    help="with --summarize-only: put the markdown tables into FILE.md, "
-                        "between its <!-- results:start --> and <!-- results:end --> lines")
+                        "between its <!-- generated: reproduction --> markers")
     add_worker_args(p)
     p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     p.add_argument("--cap", type=int, help=argparse.SUPPRESS)
