@@ -284,7 +284,7 @@ def test_bad_few_shot_settings(bad, match):
 
 def test_bad_selector_lr():
     with pytest.raises(ValueError,
-                       match=r"selector_lr=0 is not allowed; it must be > 0 \(or None\)"):
+                       match=r"selector_lr=0 is not allowed; it must be > 0 \(or None: "):
         config().training(selector_lr=0).validate()
 
 

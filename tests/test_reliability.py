@@ -120,11 +120,15 @@ def test_a_refused_restore_changes_nothing_and_training_goes_on(checkpoints, nam
         algo.stop()
 
 
-def test_a_schedule_given_twice_is_refused():
+@pytest.mark.parametrize("order", ["env_config first", "dynamic_agents first"])
+def test_a_schedule_given_twice_is_refused_by_the_second_builder_call(order):
     entry = [{"at_episode": 5, "join": {"green": 1}}]
-    cfg = (RoMAConfig().environment("finding_home", env_config={"schedule": entry})
-           .training(**TINY).dynamic_agents(agent_schedule=entry))
+    cfg = RoMAConfig().training(**TINY)
+    steps = [lambda c: c.environment("finding_home", env_config={"schedule": entry}),
+             lambda c: c.dynamic_agents(agent_schedule=entry)]
+    first, second = steps if order == "env_config first" else steps[::-1]
+    first(cfg)
     with pytest.raises(ValueError, match=r"a roster schedule is given twice "
                                          r"\(env_config\['schedule'\] and "
                                          r"dynamic_agents\(agent_schedule=...\)\); give one"):
-        cfg.validate()
+        second(cfg)

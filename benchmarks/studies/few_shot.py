@@ -75,9 +75,10 @@ VARIANTS = {
 # ---------------------------------------------------------------------------- measures
 def _adapted(seed, num_envs, **settings):
     """The seed's 2g2r RoMA model; ``settings``: dynamic_agents and training kwargs."""
-    from rllib_roma.algorithms.roma.roma import ROMA_DEFAULTS
+    from rllib_roma.algorithms.roma.roma_settings import TRAINING_SETTINGS
 
-    training = {k: settings.pop(k) for k in list(settings) if k in ROMA_DEFAULTS}
+    names = {s.name for s in TRAINING_SETTINGS}
+    training = {k: settings.pop(k) for k in list(settings) if k in names}
     return pretrained("RoMA", seed, num_envs, settings, training)
 
 

@@ -35,11 +35,26 @@ existing agents' heads reused and frozen for ``few_shot_episodes``, then everyth
 
 from __future__ import annotations
 
+from ray.rllib.algorithms.algorithm_config import NotProvided
+
 from rllib_roma.algorithms.matd3_attention.matd3_attention import check_baseline_settings
-from rllib_roma.algorithms.roma.roma import ROMA_DEFAULTS, RoMA, RoMAConfig
+from rllib_roma.algorithms.roma.roma import RoMA, RoMAConfig
+from rllib_roma.algorithms.roma.roma_settings import (
+    Setting,
+    docstring,
+    number_above,
+    number_at_least,
+)
 
 #: MAAC's own settings (on top of RoMA's names for what means the same).
-MAAC_DEFAULTS = dict(reward_scale=100.0, attention_regularization=1e-3, critic_grad_clip=10.0)
+MAAC_SETTINGS: tuple[Setting, ...] = (
+    Setting("reward_scale", 100.0, number_above(0), "SAC's entropy weight is "
+            "1 / reward_scale (MAAC: 100)"),
+    Setting("attention_regularization", 1e-3, number_at_least(0), "weight of the "
+            "attention logits' squared mean in the critic loss (MAAC: 1e-3)"),
+    Setting("critic_grad_clip", 10.0, number_at_least(0), "gradient-norm clip of the "
+            "critic (MAAC: 10 · N summed, 10 on this mean over agents)"),
+)
 #: RoMA settings MAAC does not have; a different value is refused.
 MAAC_FIXED = dict(use_id_embedding=False, ensemble_heads=False)
 
@@ -49,7 +64,7 @@ class MAACConfig(RoMAConfig):
     above). RoMA's network sizes other than ``hidden_dim`` and ``num_heads`` and
     ``gumbel_temperature`` do not apply."""
 
-    TRAINING_DEFAULTS = {**ROMA_DEFAULTS, **MAAC_DEFAULTS}
+    SETTINGS = RoMAConfig.SETTINGS + MAAC_SETTINGS
     #: Per-agent policies: no type-agnostic placeholder for env-started joins.
     takes_env_started_joins = False
 
@@ -69,19 +84,30 @@ class MAACConfig(RoMAConfig):
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
 
+    def training(self, *, reward_scale: float = NotProvided,
+                 attention_regularization: float = NotProvided,
+                 critic_grad_clip: float = NotProvided, **kwargs) -> MAACConfig:
+        for name, value in (("reward_scale", reward_scale),
+                            ("attention_regularization", attention_regularization),
+                            ("critic_grad_clip", critic_grad_clip)):
+            if value is not NotProvided:
+                setattr(self, name, value)
+        return super().training(**kwargs)
+
+    training.__doc__ = docstring(
+        "MAAC's own settings (below), and `RoMAConfig.training`'s names for what means the "
+        "same (``hidden_dim``, ``num_heads``, ``actor_lr``, ``tau``, ...).", MAAC_SETTINGS)
+
     def validate(self) -> None:
         check_baseline_settings(self, "MAAC", MAAC_FIXED)
-        for name in MAAC_DEFAULTS:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0 or (
-                    name == "reward_scale" and v == 0):
-                raise ValueError(f"{name}={v!r} is not allowed; it must be a number "
-                                 f"{'> 0' if name == 'reward_scale' else '>= 0'}")
-        if self.roma_model_config()["continuous"]:
+        super().validate()
+
+    def check_env_model_config(self, mc: dict) -> None:
+        if mc["continuous"]:
             raise ValueError("MAAC is a soft actor-critic over Discrete actions (Iqbal & "
                              "Sha 2019); this env has Box actions: use RoMA or "
                              "MATD3Attention, or the env's discrete actions")
-        super().validate()
+        super().check_env_model_config(mc)
 
     def module_classes(self):
         from rllib_roma.algorithms.maac.torch.default_maac_torch_rl_module import (

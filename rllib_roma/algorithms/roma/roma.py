@@ -20,8 +20,12 @@ that guarantees a module exists on every env runner before its agent's first ste
 
 from __future__ import annotations
 
+import difflib
+import hashlib
+import inspect
 import logging
 
+from ray import cloudpickle
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
 from ray.rllib.callbacks.callbacks import RLlibCallback
@@ -54,13 +58,14 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
     map_agent_to_own_module,
     roma_module_spec,
 )
-from rllib_roma.algorithms.roma.roster.dynamic_agents import (
-    ADAPTATION_MODES,
-    FEW_SHOT_ACTOR_LOSSES,
-    NEW_AGENT_INITS,
-    DynamicAgents,
-    initial_members,
+from rllib_roma.algorithms.roma.roma_settings import (
+    DYNAMIC_AGENTS_SETTINGS,
+    TRAINING_SETTINGS,
+    Setting,
+    check_settings,
+    docstring,
 )
+from rllib_roma.algorithms.roma.roster.dynamic_agents import DynamicAgents, initial_members
 from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (
     PLACEHOLDER_STEPS_KEY,
     DynamicAgentsCallback,
@@ -76,52 +81,12 @@ from rllib_roma.core.schedule import split_by_applier
 
 logger = logging.getLogger(__name__)
 
-REWARD_MODES = ("own", "team", "global")
-
-# Every RoMA-specific setting, with its default. All are `RoMAConfig.training(...)` kwargs.
-ROMA_DEFAULTS = dict(
-    # Networks (paper IV, VI.B).
-    hidden_dim=32, embedding_dim=8, num_heads=2, policy_feature_dim=128,
-    value_feature_dim=64, block_hidden_dim=64, num_blocks=None,   # None: number of agent types
-    use_id_embedding=True, ensemble_heads=True,
-    # "bfloat16": the token encoders (most of an update's work) under bfloat16 autocast —
-    # faster on CPUs with AVX512-BF16/AMX and on GPUs; a numerics deviation, off by default.
-    token_encoder_dtype="float32",
-    # MATD3 (paper VI.B).
-    replay_capacity=1_000_000, env_steps_per_cycle=100, critic_updates_per_cycle=4,
-    policy_delay=2, tau=0.01, actor_lr=1e-3, critic_lr=1e-3,
-    selector_lr=None,              # agents' selector logits (None: actor_lr / critic_lr)
-    gumbel_temperature=1.0,
-    policy_regularization=1e-3, reward_mode="own",
-    num_steps_sampled_before_learning_starts=2500,          # replay rows (joint env steps)
-    # Remote env runners sample the next cycle while the learner updates (weights one
-    # cycle old; `cycle_sampler.py`). None: on iff num_env_runners >= 1 (default: 1).
-    sample_while_learning=None,
-    # Exploration: ε-greedy around samples of the policy, ε decays linearly.
-    exploration_initial_epsilon=1.0, exploration_final_epsilon=0.05,
-    exploration_timesteps=50_000,
-    # Box actions (TD3 proper): a deterministic tanh policy, Gaussian exploration noise
-    # (std, in the [-1, 1] action units; the ε above still draws uniform actions), and
-    # target-policy smoothing with clipped noise. Discrete actions ignore these.
-    exploration_noise=0.1, target_noise=0.2, target_noise_clip=0.5,
-    # Checkpoints also hold the replay buffer (compressed; its size is in each result as
-    # `checkpoint_replay_mb`): a restored run learns from its first iteration.
-    checkpoint_replay=False,
-)
-
-# Agents joining and leaving (paper V). All are `RoMAConfig.dynamic_agents(...)` kwargs.
-DYNAMIC_AGENTS_DEFAULTS = dict(
-    few_shot_episodes=1000,                  # paper: 1k
-    adaptation_mode="few_shot_fine_tune",    # or "few_shot": old weights stay frozen
-    new_agent_init="search",                 # type-agnostic; or "all_mean", "random",
-                                             # "team_mean" (reads the team)
-    init_search_episodes=20,                 # "search": episodes each option is worn
-    few_shot_lr=1e-2,                        # joining agents' lr in the phase (None: the
-                                             # actor_lr / critic_lr)
-    few_shot_actor_loss="own",               # or "all" (v0.3): whose policy terms count
-    remove_module_after_episodes=None,       # None: keep a departed agent's module
-    agent_schedule=None,                     # env_config["schedule"] is moved here
-)
+#: RoMA's named settings (and `MAACConfig`'s) in `roma_settings.py`: one table with each
+#: default, check and doc.
+_TRAINING_NAMES = frozenset(s.name for s in TRAINING_SETTINGS)
+#: Probe envs of this process, by (creator, env config); the oldest goes first.
+_PROBE_ENVS: dict = {}
+_MAX_PROBE_ENVS = 8
 
 
 class RoMAConfig(AlgorithmConfig):
@@ -139,9 +104,10 @@ class RoMAConfig(AlgorithmConfig):
 
     Each agent id of the env gets its own module (id == agent id); a ``__shared__`` module
     owns every shared layer. Unless ``.multi_agent(...)`` is set explicitly, the policies
-    are the agents present at the env's first reset. Agents joining and leaving later:
-    ``.dynamic_agents(...)``, `RoMA.add_agents`, `RoMA.remove_agents`, or a ``schedule``
-    in ``env_config`` (applied by the algorithm, see `dynamic_agents.py`).
+    are the agents present at the env's first reset (set when the algorithm is built).
+    Agents joining and leaving later: ``.dynamic_agents(...)``, `RoMA.add_agents`,
+    `RoMA.remove_agents`, or a ``schedule`` in ``env_config`` (applied by the algorithm,
+    see `roster/dynamic_agents.py`). Every setting: docs/settings.md.
     """
 
     #: Each agent its own token feature extractor (MATD3Attention); RoMA shares them.
@@ -150,13 +116,17 @@ class RoMAConfig(AlgorithmConfig):
     #: their modules exist (`NEWCOMER_MODULE_ID`): RoMA's shared policy can; the
     #: baselines' per-agent parts cannot.
     takes_env_started_joins = True
-    #: The algorithm's own `.training(...)` settings and their defaults.
-    TRAINING_DEFAULTS = ROMA_DEFAULTS
+    #: The settings this config's builder methods take beside RLlib's, and validate.
+    SETTINGS: tuple[Setting, ...] = TRAINING_SETTINGS + DYNAMIC_AGENTS_SETTINGS
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or RoMA)
-        for k, v in {**self.TRAINING_DEFAULTS, **DYNAMIC_AGENTS_DEFAULTS}.items():
-            setattr(self, k, v)
+        for setting in self.SETTINGS:
+            setattr(self, setting.name, setting.default)
+        #: Whether ``agent_schedule`` holds the entries `environment` took from
+        #: ``env_config["schedule"]`` (a later env schedule replaces them; one given
+        #: through `dynamic_agents` as well is refused).
+        self._agent_schedule_from_env_config = False
         self.callbacks_class = [DynamicAgentsCallback]
         self.gamma = 0.99
         self.train_batch_size_per_learner = 1024
@@ -182,74 +152,165 @@ class RoMAConfig(AlgorithmConfig):
         self.max_num_env_runner_restarts = 1000
         self.delay_between_env_runner_restarts_s = 5.0
 
-    def training(self, **kwargs) -> RoMAConfig:
-        """Accepts every key of `TRAINING_DEFAULTS` plus `AlgorithmConfig.training`'s own."""
-        own = {k: kwargs.pop(k) for k in list(kwargs) if k in self.TRAINING_DEFAULTS}
+    # ------------------------------------------------------------------ builder methods
+    def training(
+        self, *,
+        hidden_dim: int = NotProvided,
+        embedding_dim: int = NotProvided,
+        num_heads: int = NotProvided,
+        policy_feature_dim: int = NotProvided,
+        value_feature_dim: int = NotProvided,
+        block_hidden_dim: int = NotProvided,
+        num_blocks: int | None = NotProvided,
+        use_id_embedding: bool = NotProvided,
+        ensemble_heads: bool = NotProvided,
+        token_encoder_dtype: str = NotProvided,
+        replay_capacity: int = NotProvided,
+        env_steps_per_cycle: int = NotProvided,
+        critic_updates_per_cycle: int = NotProvided,
+        policy_delay: int = NotProvided,
+        tau: float = NotProvided,
+        actor_lr: float = NotProvided,
+        critic_lr: float = NotProvided,
+        selector_lr: float | None = NotProvided,
+        gumbel_temperature: float = NotProvided,
+        policy_regularization: float = NotProvided,
+        reward_mode: str = NotProvided,
+        num_steps_sampled_before_learning_starts: int = NotProvided,
+        sample_while_learning: bool | None = NotProvided,
+        exploration_initial_epsilon: float = NotProvided,
+        exploration_final_epsilon: float = NotProvided,
+        exploration_timesteps: int = NotProvided,
+        exploration_noise: float = NotProvided,
+        target_noise: float = NotProvided,
+        target_noise_clip: float = NotProvided,
+        checkpoint_replay: bool = NotProvided,
+        **kwargs,
+    ) -> RoMAConfig:
+        own = {name: value for name, value in locals().items() if name in _TRAINING_NAMES}
+        _check_rllib_names("training", kwargs, AlgorithmConfig.training, _TRAINING_NAMES)
         super().training(**kwargs)
-        for k, v in own.items():
-            if v is not NotProvided:
-                setattr(self, k, v)
+        for name, value in own.items():
+            if value is not NotProvided:
+                setattr(self, name, value)
         return self
 
-    def dynamic_agents(self, **kwargs) -> RoMAConfig:
-        """Joins and leaves: every key of `DYNAMIC_AGENTS_DEFAULTS`.
+    training.__doc__ = docstring(
+        "RoMA's training settings (below), and every `AlgorithmConfig.training` one "
+        "(``gamma``, ``train_batch_size_per_learner``, ``grad_clip``, ...).",
+        TRAINING_SETTINGS)
 
-        ``few_shot_episodes``: length of the few-shot phase after a join, in episodes;
-        ``adaptation_mode``: ``"few_shot_fine_tune"`` (then everything trains again) or
-        ``"few_shot"`` (old weights stay frozen); ``new_agent_init``: how the new agent's
-        embeddings and selectors start, ``"search"`` (default: each new agent in turn
-        wears the mean of all agents and a copy of each existing agent's own parameters
-        for ``init_search_episodes`` episodes each, and keeps the one with the highest
-        mean return of its own; never reads the team, see `start_search.py`),
-        ``"all_mean"``, ``"random"``, or ``"team_mean"`` (the mean of its teammates:
-        uses the team label); ``few_shot_lr``: learning rate of the joining
-        agents' own parameters during the phase (None: ``actor_lr``/``critic_lr``);
-        ``few_shot_actor_loss``: ``"own"`` (the joining agents' own policy terms only, as
-        MADDPG moves agent i with its own Q_i) or ``"all"`` (every agent's term, v0.3);
-        ``remove_module_after_episodes``: absence
-        after which a departed agent's module is removed (None: never);
-        ``agent_schedule``: a roster schedule (the env's format, see
-        `rllib_roma.core.schedule`) whose ``at_episode`` counts the algorithm's episodes.
-        """
-        unknown = set(kwargs) - set(DYNAMIC_AGENTS_DEFAULTS)
+    def dynamic_agents(
+        self, *,
+        few_shot_episodes: int = NotProvided,
+        adaptation_mode: str = NotProvided,
+        new_agent_init: str = NotProvided,
+        init_search_episodes: int = NotProvided,
+        few_shot_lr: float | None = NotProvided,
+        few_shot_actor_loss: str = NotProvided,
+        remove_module_after_episodes: int | None = NotProvided,
+        agent_schedule: list | None = NotProvided,
+        **unknown,
+    ) -> RoMAConfig:
         if unknown:
             raise ValueError(f"unknown dynamic_agents setting(s) {sorted(unknown)}; allowed: "
-                             f"{sorted(DYNAMIC_AGENTS_DEFAULTS)}")
-        for k, v in kwargs.items():
-            if v is not NotProvided:
-                setattr(self, k, v)
+                             f"{sorted(s.name for s in DYNAMIC_AGENTS_SETTINGS)}")
+        if agent_schedule not in (NotProvided, None) and self._agent_schedule_from_env_config \
+                and self.agent_schedule:
+            raise _schedule_given_twice()
+        for name, value in dict(
+                few_shot_episodes=few_shot_episodes, adaptation_mode=adaptation_mode,
+                new_agent_init=new_agent_init, init_search_episodes=init_search_episodes,
+                few_shot_lr=few_shot_lr, few_shot_actor_loss=few_shot_actor_loss,
+                remove_module_after_episodes=remove_module_after_episodes,
+                agent_schedule=agent_schedule).items():
+            if value is not NotProvided:
+                setattr(self, name, value)
+        if agent_schedule is not NotProvided:
+            self._agent_schedule_from_env_config = False
         return self
 
-    def _keep_dynamic_agents_callback(self) -> None:
-        """`DynamicAgentsCallback` first in `callbacks_class`, whatever the user set there
-        (`.callbacks(MyCallback)` replaces RLlib's list; validate() puts ours back)."""
-        classes = [c for c in (self.callbacks_class if isinstance(self.callbacks_class, list)
-                               else [self.callbacks_class])
-                   if c is not DynamicAgentsCallback and c is not RLlibCallback]
-        self.callbacks_class = [DynamicAgentsCallback, *classes]
+    dynamic_agents.__doc__ = docstring(
+        "Agents joining and leaving (paper V). The joins and leaves themselves: "
+        "`RoMA.add_agents` / `RoMA.remove_agents`, a schedule, or the env's own arrivals.",
+        DYNAMIC_AGENTS_SETTINGS)
+
+    def environment(self, env=NotProvided, *, env_config=NotProvided, **kwargs) -> RoMAConfig:
+        """RLlib's, and the env's roster ``schedule`` taken over: its entries without
+        ``"by": "env"`` go to ``agent_schedule``, applied from the driver (modules first,
+        ``at_episode`` counting the algorithm's episodes); those with ``"by": "env"`` stay
+        in each env copy (env-started joins, which the placeholder serves until the driver
+        adopts them: `DynamicAgents.adopt`)."""
+        super().environment(env, env_config=env_config, **kwargs)
+        if env_config is NotProvided or "schedule" not in (env_config or {}):
+            return self
+        ours, envs_own = split_by_applier(self.env_config.pop("schedule"))
+        if ours and self.agent_schedule is not None \
+                and not self._agent_schedule_from_env_config:
+            raise _schedule_given_twice()
+        if ours or self._agent_schedule_from_env_config:
+            self.agent_schedule = ours or None
+            self._agent_schedule_from_env_config = bool(ours)
+        if envs_own:
+            self.env_config["schedule"] = envs_own
+        return self
+
+    def callbacks(self, callbacks_class=NotProvided, **kwargs) -> RoMAConfig:
+        """RLlib's, with `DynamicAgentsCallback` kept first: ``.callbacks(MyCallback)``
+        replaces RLlib's list, and RoMA's roster runs before the user's callbacks see a
+        result."""
+        super().callbacks(callbacks_class, **kwargs)
+        classes = self.callbacks_class if isinstance(self.callbacks_class, list | tuple) \
+            else [self.callbacks_class]
+        self.callbacks_class = [DynamicAgentsCallback, *(
+            c for c in classes if c is not DynamicAgentsCallback and c is not RLlibCallback)]
+        return self
+
+    def with_agent_policies(self) -> RoMAConfig:
+        """This config with one policy per initial agent plus ``__shared__``, each agent
+        mapped to its own module, unless ``.multi_agent(...)`` set them: what `RoMA`
+        builds from (`RoMA.__init__`). A copy; this config is not changed."""
+        config = self.copy(copy_frozen=False)
+        if not config.is_multi_agent:
+            agents = config.initial_agent_ids()
+            config.multi_agent(policies=[SHARED_MODULE_ID, *agents],   # ordered, see there
+                               policy_mapping_fn=map_agent_to_own_module,
+                               policies_to_train=None)
+        return config
 
     # ------------------------------------------------------------------ env facts
-    def make_probe_env(self):
-        """One env instance built as the env runners build theirs, to read its spaces."""
+    def make_probe_env(self, extra_env_config: dict | None = None):
+        """One env instance built as the env runners build theirs, to read its spaces
+        (``extra_env_config``: on top of ``env_config``, e.g. to validate a schedule).
+
+        Built once per creator and env config in a process (`_PROBE_ENVS`): a probe is
+        only read, and the bundled envs salt their seeds with how many envs the process
+        built before (`RLlibParallelEnv`), so a seeded run must not depend on how often
+        its config asked for one.
+        """
         from ray.tune.registry import ENV_CREATOR, _global_registry
 
-        ctx = EnvContext(dict(self.env_config or {}), worker_index=0)
+        env_config = {**(self.env_config or {}), **(extra_env_config or {})}
         if isinstance(self.env, str) and _global_registry.contains(ENV_CREATOR, self.env):
-            return _global_registry.get(ENV_CREATOR, self.env)(ctx)
-        if isinstance(self.env, type):
-            return self.env(ctx)
-        raise ValueError(f"env {self.env!r} is not allowed; use a registered name (e.g. "
-                         "'finding_home', 'predator_prey') or a MultiAgentEnv class")
+            creator = _global_registry.get(ENV_CREATOR, self.env)   # a new copy each time
+            which = (self.env, hashlib.sha256(cloudpickle.dumps(creator)).hexdigest())
+        elif isinstance(self.env, type):
+            creator = which = self.env
+        else:
+            raise ValueError(f"env {self.env!r} is not allowed; use a registered name (e.g. "
+                             "'finding_home', 'predator_prey') or a MultiAgentEnv class")
+        key = (which, repr(env_config))
+        if key not in _PROBE_ENVS:
+            while len(_PROBE_ENVS) >= _MAX_PROBE_ENVS:
+                _PROBE_ENVS.pop(next(iter(_PROBE_ENVS)))
+            _PROBE_ENVS[key] = creator(EnvContext(env_config, worker_index=0))
+        return _PROBE_ENVS[key]
 
     def roma_model_config(self, env=None) -> dict:
         env = env or self.make_probe_env()
         mc = env_model_config(env)
         num_blocks = self.num_blocks if self.num_blocks is not None else len(mc["agent_types"])
-        mc.update({k: getattr(self, k) for k in (
-            "hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
-            "value_feature_dim", "block_hidden_dim", "use_id_embedding", "ensemble_heads",
-            "token_encoder_dtype", "exploration_initial_epsilon", "exploration_final_epsilon",
-            "exploration_timesteps", "exploration_noise")})
+        mc.update({s.name: getattr(self, s.name) for s in self.SETTINGS if s.model})
         mc["num_blocks"] = num_blocks
         mc["per_agent_encoders"] = self.per_agent_encoders
         return mc
@@ -327,127 +388,19 @@ class RoMAConfig(AlgorithmConfig):
         return RoMATorchLearner
 
     def validate(self) -> None:
-        self._validate_roma()
-        self._validate_dynamic_agents()
-        probe = self.make_probe_env()
-        mc = self.roma_model_config(probe)       # env spaces: entity tokens, actions
-        if mc["continuous"] and not self.normalize_actions:
-            # The policy acts in [-1, 1]; RLlib's NormalizeAndClipActions connector maps
-            # that onto the Box (`connectors/module_to_env/normalize_and_clip_actions.py`).
-            raise ValueError(
-                "normalize_actions=False is not allowed with Box actions: RoMA's tanh "
-                "policy acts in [-1, 1] and RLlib maps that onto the action space's bounds "
-                "only with .environment(normalize_actions=True) (the default)")
-        if not self.is_multi_agent:
-            agents = self.initial_agent_ids(probe)
-            self.multi_agent(policies=[SHARED_MODULE_ID, *agents],      # ordered, see above
-                             policy_mapping_fn=map_agent_to_own_module,
-                             policies_to_train=None)
-        super().validate()
-
-    def _validate_dynamic_agents(self) -> None:
-        if isinstance(self.few_shot_episodes, bool) or not isinstance(
-                self.few_shot_episodes, int) or self.few_shot_episodes < 0:
-            raise ValueError(f"few_shot_episodes={self.few_shot_episodes!r} is not allowed; "
-                             "it must be an int >= 0 (episodes)")
-        if isinstance(self.init_search_episodes, bool) or not isinstance(
-                self.init_search_episodes, int) or self.init_search_episodes < 0:
-            raise ValueError(f"init_search_episodes={self.init_search_episodes!r} is not "
-                             "allowed; it must be an int >= 0 (episodes)")
-        lr = self.few_shot_lr
-        if lr is not None and (isinstance(lr, bool) or not isinstance(lr, (int, float))
-                               or not lr > 0):
-            raise ValueError(f"few_shot_lr={lr!r} is not allowed; it must be None (the "
-                             "actor_lr / critic_lr) or a number > 0")
-        after = self.remove_module_after_episodes
-        if after is not None and (isinstance(after, bool) or not isinstance(after, int)
-                                  or after < 0):
-            raise ValueError(f"remove_module_after_episodes={after!r} is not allowed; it "
-                             "must be None (keep) or an int >= 0 (episodes)")
-        for name, allowed in (("adaptation_mode", ADAPTATION_MODES),
-                              ("new_agent_init", NEW_AGENT_INITS),
-                              ("few_shot_actor_loss", FEW_SHOT_ACTOR_LOSSES)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}={getattr(self, name)!r} is not allowed; allowed: "
-                                 f"{list(allowed)}")
-        # The env's schedule is taken over and applied from the driver (modules first,
-        # `at_episode` counting the algorithm's episodes); entries with "by": "env" stay
-        # in each env copy: env-started joins, which the placeholder serves until the
-        # driver adopts them (`DynamicAgents.adopt`).
-        env_config = dict(self.env_config or {})
-        if not self.takes_env_started_joins and (
-                env_config.get("arrival_prob") or split_by_applier(
-                    env_config.get("schedule"))[1]):
-            raise ValueError(
-                f"{type(self).__name__[:-len('Config')]} takes no joins that the env starts "
-                "(arrival_prob > 0, schedule entries with by='env'): its per-agent parts "
-                "have no type-agnostic placeholder; use RoMA, or joins the algorithm starts "
-                "(add_agents, schedule entries without 'by')")
-        if "schedule" in env_config:
-            self.make_probe_env()                 # the env validates the schedule
-            ours, envs_own = split_by_applier(env_config.pop("schedule"))
-            if ours and self.agent_schedule is not None:
-                raise ValueError("a roster schedule is given twice (env_config['schedule'] "
-                                 "and dynamic_agents(agent_schedule=...)); give one")
-            if ours:
-                self.agent_schedule = ours
-            if envs_own:
-                env_config["schedule"] = envs_own
-            self.env_config = env_config
-        elif self.agent_schedule is not None:
-            self.env_config = {**env_config, "schedule": self.agent_schedule}
-            self.make_probe_env()
-            self.env_config = env_config
-        self._keep_dynamic_agents_callback()
-
-    def _validate_roma(self) -> None:
-        def positive_int(name, minimum=1):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be an int >= {minimum}")
-
-        for name in ("hidden_dim", "embedding_dim", "num_heads", "policy_feature_dim",
-                     "value_feature_dim", "block_hidden_dim", "replay_capacity",
-                     "env_steps_per_cycle", "critic_updates_per_cycle", "policy_delay",
-                     "train_batch_size_per_learner"):
-            positive_int(name)
-        if self.num_blocks is not None:
-            positive_int("num_blocks")
-        for name in ("exploration_noise", "target_noise", "target_noise_clip"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be a number >= 0 "
-                                 "(Box actions, in [-1, 1] action units)")
-        for name, lo, hi in (("tau", 0.0, 1.0), ("exploration_initial_epsilon", 0.0, 1.0),
-                             ("exploration_final_epsilon", 0.0, 1.0), ("gamma", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not lo <= v <= hi or (name == "tau" and v == 0):
-                raise ValueError(f"{name}={v!r} is not allowed; it must be in "
-                                 f"{'(' if name == 'tau' else '['}{lo}, {hi}]")
-        for name in ("actor_lr", "critic_lr", "gumbel_temperature", "selector_lr"):
-            v = getattr(self, name)
-            if name == "selector_lr" and v is None:
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be > 0"
-                                 + (" (or None)" if name == "selector_lr" else ""))
-        if not isinstance(self.checkpoint_replay, bool):
-            raise ValueError(f"checkpoint_replay={self.checkpoint_replay!r} is not allowed; "
-                             "it must be True or False")
-        if self.token_encoder_dtype not in ("float32", "bfloat16"):
-            raise ValueError(f"token_encoder_dtype={self.token_encoder_dtype!r} is not "
-                             "allowed; allowed: 'float32', 'bfloat16'")
-        if self.reward_mode not in REWARD_MODES:
-            raise ValueError(f"reward_mode={self.reward_mode!r} is not allowed; allowed: "
-                             f"{list(REWARD_MODES)}")
+        """Checks, changes nothing: every setting against its table entry, then what
+        settings and the env must agree on (one probe env)."""
+        check_settings(self, self.SETTINGS)
+        if isinstance(self.train_batch_size_per_learner, bool) or not isinstance(
+                self.train_batch_size_per_learner, int) or self.train_batch_size_per_learner < 1:
+            raise ValueError(f"train_batch_size_per_learner={self.train_batch_size_per_learner!r}"
+                             " is not allowed; it must be an int >= 1")
+        if isinstance(self.gamma, bool) or not isinstance(self.gamma, int | float) \
+                or not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in [0.0, 1.0]")
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")
-        if self.sample_while_learning is not None and not isinstance(
-                self.sample_while_learning, bool):
-            raise ValueError(f"sample_while_learning={self.sample_while_learning!r} is not "
-                             "allowed; it must be None (on iff num_env_runners >= 1), True "
-                             "or False")
         if self.sample_while_learning and self.num_env_runners < 1 and not self.in_evaluation:
             raise ValueError(
                 "sample_while_learning=True needs num_env_runners >= 1 (a remote env runner "
@@ -458,6 +411,65 @@ class RoMAConfig(AlgorithmConfig):
             raise ValueError(
                 f"train_batch_size_per_learner={self.train_batch_size_per_learner} is larger "
                 f"than replay_capacity={self.replay_capacity}; allowed: batch <= capacity")
+        classes = self.callbacks_class if isinstance(self.callbacks_class, list) else []
+        if not classes or classes[0] is not DynamicAgentsCallback:
+            raise ValueError(
+                f"callbacks_class={self.callbacks_class!r} is not allowed: RoMA's "
+                "DynamicAgentsCallback must come first (it drives joins and leaves); set "
+                "callbacks with .callbacks(...), which keeps it first")
+        self._validate_env_schedule()
+        # One probe env, with the algorithm's schedule too: the env validates every entry.
+        own = list(self.env_config.get("schedule") or [])
+        schedule = [*(self.agent_schedule or []), *own]
+        probe = self.make_probe_env({"schedule": schedule} if schedule else {})
+        mc = self.roma_model_config(probe)       # env spaces: entity tokens, actions
+        self.check_env_model_config(mc)
+        super().validate()
+
+    def check_env_model_config(self, mc: dict) -> None:
+        """What this algorithm needs of the env (``mc``: `roma_model_config`); a baseline
+        adds its own."""
+        if mc["continuous"] and not self.normalize_actions:
+            # The policy acts in [-1, 1]; RLlib's NormalizeAndClipActions connector maps
+            # that onto the Box (`connectors/module_to_env/normalize_and_clip_actions.py`).
+            raise ValueError(
+                "normalize_actions=False is not allowed with Box actions: RoMA's tanh "
+                "policy acts in [-1, 1] and RLlib maps that onto the action space's bounds "
+                "only with .environment(normalize_actions=True) (the default)")
+
+    def _validate_env_schedule(self) -> None:
+        """The env's own schedule holds only entries that the envs apply: `environment`
+        moved the others to ``agent_schedule``."""
+        env_config = self.env_config or {}
+        ours, envs_own = split_by_applier(env_config.get("schedule"))
+        if ours:
+            raise ValueError(
+                f"env_config['schedule'] holds {len(ours)} entries that the algorithm applies"
+                ", set after .environment(): give the schedule with .environment(env_config="
+                "{'schedule': [...]}) or .dynamic_agents(agent_schedule=[...])")
+        if not self.takes_env_started_joins and (env_config.get("arrival_prob") or envs_own):
+            raise ValueError(
+                f"{type(self).__name__[:-len('Config')]} takes no joins that the env starts "
+                "(arrival_prob > 0, schedule entries with by='env'): its per-agent parts "
+                "have no type-agnostic placeholder; use RoMA, or joins the algorithm starts "
+                "(add_agents, schedule entries without 'by')")
+
+
+def _schedule_given_twice() -> ValueError:
+    return ValueError("a roster schedule is given twice (env_config['schedule'] and "
+                      "dynamic_agents(agent_schedule=...)); give one")
+
+
+def _check_rllib_names(method: str, kwargs: dict, rllib_method, own_names) -> None:
+    """One error naming an unknown keyword and the closest allowed ones (RLlib's own
+    method would raise a bare TypeError without the list)."""
+    rllib_names = set(inspect.signature(rllib_method).parameters) - {"self", "kwargs"}
+    unknown = sorted(set(kwargs) - rllib_names)
+    if unknown:
+        allowed = sorted(set(own_names) | rllib_names)
+        close = {k: difflib.get_close_matches(k, allowed, n=3) for k in unknown}
+        raise ValueError(f"unknown {method} setting(s) {unknown}; closest allowed: {close} "
+                         "(every setting: docs/settings.md)")
 
 
 class RoMA(Algorithm):
@@ -465,6 +477,20 @@ class RoMA(Algorithm):
 
     #: Size of the replay in the last checkpoint (``checkpoint_replay``), MB; None: none.
     checkpoint_replay_mb: float | None = None
+
+    def __init__(self, config=None, env=None, **kwargs):
+        """RLlib's, from `RoMAConfig.with_agent_policies` of ``config`` (an
+        `AlgorithmConfig` or, from Tune, a dict): the policies come from the env's roster
+        when the algorithm is built, so that ``validate()`` only checks."""
+        default = self.get_default_config()
+        if config is None:
+            config = default
+        elif isinstance(config, dict):         # as `Algorithm.__init__` reads a dict
+            config = default.from_state(config) if "class" in config \
+                else default.update_from_dict(config)
+        elif not isinstance(config, type(default)):
+            config = default.update_from_dict(config.to_dict())
+        super().__init__(config=config.with_agent_policies(), env=env, **kwargs)
 
     @classmethod
     def get_default_config(cls) -> RoMAConfig:

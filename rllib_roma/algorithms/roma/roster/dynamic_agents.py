@@ -53,13 +53,7 @@ from rllib_roma.core.entity_tokens import find_spec_provider, read_spec
 from rllib_roma.core.roster import Roster
 from rllib_roma.core.schedule import ScheduleEntry, parse_schedule
 
-ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
-#: How a new agent's embeddings and selectors start. "search" (default), "all_mean" and
-#: "random" never read the new agent's team; "team_mean" does (it copies the teammates).
-NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 PHASES = ("train", "few_shot", "fine_tune")
-#: Whose policy terms the actor loss counts in a few-shot phase (see the torch learner).
-FEW_SHOT_ACTOR_LOSSES = ("own", "all")
 #: Replay rows with a joining agent needed before its few-shot updates use them: ten
 #: 25-step episodes, or fewer if learning starts earlier (`DynamicAgents.min_newcomer_rows`).
 MIN_NEWCOMER_ROWS = 250

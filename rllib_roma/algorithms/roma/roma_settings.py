@@ -1,0 +1,217 @@
+"""RoMA's own settings: one table of name, default, check and one-line doc.
+
+The table drives everything that names a setting: `RoMAConfig.__init__` sets the
+defaults, ``validate()`` runs the checks (one ``ValueError`` naming the bad value and what
+is allowed), the builder methods' docstrings are made from it, and so is
+``docs/settings.md`` (`rllib_roma.algorithms.settings_doc`; a test keeps it current). The
+builder methods take the same names as keyword arguments, as RLlib's SAC config does
+(``tau=NotProvided``); a test keeps the two equal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from numbers import Real
+from typing import Any
+
+#: Who adds a joining agent's start (`RoMAConfig.dynamic_agents`, ``adaptation_mode``).
+ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
+#: How a new agent's embeddings and selectors start. "search" (default), "all_mean" and
+#: "random" never read the new agent's team; "team_mean" does (it copies the teammates).
+NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
+#: Whose policy terms the actor loss counts in a few-shot phase (see the torch learner).
+FEW_SHOT_ACTOR_LOSSES = ("own", "all")
+#: Whose reward an agent's critic learns: its own, its team's sum, or everyone's.
+REWARD_MODES = ("own", "team", "global")
+TOKEN_ENCODER_DTYPES = ("float32", "bfloat16")
+
+
+@dataclass(frozen=True)
+class Check:
+    """What a setting's value must be: ``allowed`` is said in the error, ``test`` decides."""
+
+    allowed: str
+    test: Callable[[Any], bool]
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, Real) and not isinstance(v, bool)
+
+
+def int_at_least(low: int) -> Check:
+    return Check(f"it must be an int >= {low}", lambda v: _is_int(v) and v >= low)
+
+
+def number_above(low: float, why: str = "") -> Check:
+    return Check(f"it must be > {low}{why}", lambda v: _is_number(v) and v > low)
+
+
+def number_at_least(low: float, why: str = "") -> Check:
+    return Check(f"it must be a number >= {low}{why}", lambda v: _is_number(v) and v >= low)
+
+
+def number_in(low: float, high: float, low_open: bool = False) -> Check:
+    bracket = "(" if low_open else "["
+    return Check(f"it must be in {bracket}{low}, {high}]",
+                 lambda v: _is_number(v) and (low < v if low_open else low <= v) and v <= high)
+
+
+def one_of(choices: Sequence[str]) -> Check:
+    return Check(f"allowed: {list(choices)}", lambda v: v in choices)
+
+
+def optional(check: Check, none_means: str) -> Check:
+    return Check(f"{check.allowed} (or None: {none_means})",
+                 lambda v: v is None or check.test(v))
+
+
+BOOL = Check("it must be True or False", lambda v: isinstance(v, bool))
+SCHEDULE = Check("it must be None or a list of schedule entries (rllib_roma.core.schedule)",
+                 lambda v: v is None or isinstance(v, list))
+
+
+@dataclass(frozen=True)
+class Setting:
+    name: str
+    default: Any
+    check: Check
+    doc: str
+    #: Part of every module's model config (the networks read it).
+    model: bool = False
+
+    def error(self, value) -> str | None:
+        """The one error message for ``value``, or None if it is allowed."""
+        if self.check.test(value):
+            return None
+        return f"{self.name}={value!r} is not allowed; {self.check.allowed}"
+
+
+S = Setting
+#: `RoMAConfig.training(...)`: networks (paper IV, VI.B), MATD3 (VI.B), exploration.
+TRAINING_SETTINGS: tuple[Setting, ...] = (
+    S("hidden_dim", 32, int_at_least(1),
+      "width of every feature-extractor layer and of attention (paper: 32)", model=True),
+    S("embedding_dim", 8, int_at_least(1), "size of each agent's ID embedding", model=True),
+    S("num_heads", 2, int_at_least(1), "attention heads (paper: 2); divides hidden_dim",
+      model=True),
+    S("policy_feature_dim", 128, int_at_least(1), "policy feature size z (paper: 128)",
+      model=True),
+    S("value_feature_dim", 64, int_at_least(1), "value feature size z (paper: 64)",
+      model=True),
+    S("block_hidden_dim", 64, int_at_least(1), "hidden width of each candidate block "
+      "(paper: 64)", model=True),
+    S("num_blocks", None, optional(int_at_least(1), "the number of agent types"),
+      "K, candidate blocks per ensemble head"),
+    S("use_id_embedding", True, BOOL, "agent ID embeddings (False: the No Embedding "
+      "ablation)", model=True),
+    S("ensemble_heads", True, BOOL, "ensemble heads (False: the No Ensemble Heads "
+      "ablation)", model=True),
+    S("token_encoder_dtype", "float32", one_of(TOKEN_ENCODER_DTYPES),
+      "the token encoders under bfloat16 autocast: faster on CPUs with AVX512-BF16/AMX and "
+      "on GPUs; a numerics deviation, off by default", model=True),
+    S("replay_capacity", 1_000_000, int_at_least(1), "joint replay rows (paper: 1e6)"),
+    S("env_steps_per_cycle", 100, int_at_least(1), "env steps sampled per training "
+      "iteration (paper: 100)"),
+    S("critic_updates_per_cycle", 4, int_at_least(1), "critic updates per cycle "
+      "(paper: 4)"),
+    S("policy_delay", 2, int_at_least(1), "policies and targets step every n-th critic "
+      "update (paper: 2)"),
+    S("tau", 0.01, number_in(0.0, 1.0, low_open=True), "Polyak rate of the targets"),
+    S("actor_lr", 1e-3, number_above(0), "Adam learning rate of the policies"),
+    S("critic_lr", 1e-3, number_above(0), "Adam learning rate of the critics"),
+    S("selector_lr", None, optional(number_above(0), "actor_lr / critic_lr"),
+      "learning rate of the agents' selector logits"),
+    S("gumbel_temperature", 1.0, number_above(0), "Gumbel-softmax temperature of the "
+      "policies' actions in the actor loss (Discrete actions)"),
+    S("policy_regularization", 1e-3, number_at_least(0), "weight of the policy logits' "
+      "squared mean in the actor loss"),
+    S("reward_mode", "own", one_of(REWARD_MODES), "whose reward each critic learns"),
+    S("num_steps_sampled_before_learning_starts", 2500, int_at_least(0),
+      "replay rows (joint env steps) before the first update"),
+    S("sample_while_learning", None, optional(BOOL, "on iff num_env_runners >= 1"),
+      "remote env runners sample the next cycle while the learner updates (weights one "
+      "cycle old)"),
+    S("exploration_initial_epsilon", 1.0, number_in(0.0, 1.0), "ε-greedy around the "
+      "policy's samples: ε at the start", model=True),
+    S("exploration_final_epsilon", 0.05, number_in(0.0, 1.0), "ε after the decay",
+      model=True),
+    S("exploration_timesteps", 50_000, int_at_least(0), "env steps of ε's linear decay",
+      model=True),
+    S("exploration_noise", 0.1, number_at_least(0, " (Box actions, in [-1, 1] action units)"),
+      "Gaussian exploration noise std (Box actions)", model=True),
+    S("target_noise", 0.2, number_at_least(0, " (Box actions, in [-1, 1] action units)"),
+      "target-policy smoothing noise std (Box actions)"),
+    S("target_noise_clip", 0.5, number_at_least(0, " (Box actions, in [-1, 1] action "
+      "units)"), "clip of the smoothing noise (Box actions)"),
+    S("checkpoint_replay", False, BOOL, "checkpoints also hold the replay buffer "
+      "(compressed; size in each result as checkpoint_replay_mb)"),
+)
+
+#: `RoMAConfig.dynamic_agents(...)`: agents joining and leaving (paper V).
+DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
+    S("few_shot_episodes", 1000, int_at_least(0), "length of the few-shot phase after a "
+      "join, in episodes (paper: 1000)"),
+    S("adaptation_mode", "few_shot_fine_tune", one_of(ADAPTATION_MODES),
+      "after the phase everything trains again, or the old weights stay frozen"),
+    S("new_agent_init", "search", one_of(NEW_AGENT_INITS), "how a newcomer's embeddings "
+      "and selectors start: the search tries the all-agents mean and each existing "
+      "agent's own parameters and keeps the best own return (never reads the team); "
+      "team_mean reads the team"),
+    S("init_search_episodes", 20, int_at_least(0), "search: episodes each option is worn"),
+    S("few_shot_lr", 1e-2, optional(number_above(0), "actor_lr / critic_lr"),
+      "learning rate of the joining agents' own parameters in the phase"),
+    S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
+      "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
+      "with its Q_i) or every agent's"),
+    S("remove_module_after_episodes", None, optional(int_at_least(0), "keep it"),
+      "absence, in episodes, after which a departed agent's module is removed"),
+    S("agent_schedule", None, SCHEDULE, "roster changes the algorithm applies, at_episode "
+      "counting its episodes; .environment(env_config={'schedule': ...}) puts the env "
+      "schedule's entries here"),
+)
+del S
+
+
+def defaults(settings: Sequence[Setting]) -> dict[str, Any]:
+    return {s.name: s.default for s in settings}
+
+
+def check_settings(config, settings: Sequence[Setting]) -> None:
+    """One ``ValueError`` for the first setting of ``config`` that is not allowed."""
+    for setting in settings:
+        message = setting.error(getattr(config, setting.name))
+        if message is not None:
+            raise ValueError(message)
+
+
+def docstring(summary: str, settings: Sequence[Setting], more: str = "") -> str:
+    """A builder method's docstring: ``summary``, then one Args line per setting."""
+    lines = [summary, "", "Args:"]
+    lines += [f"    {s.name}: {s.doc}. Default {s.default!r}; {s.check.allowed}."
+              for s in settings]
+    return "\n".join(lines + ([" ", more] if more else []))
+
+
+def _short(allowed: str) -> str:
+    return allowed.removeprefix("it must be ").removeprefix("allowed: ")
+
+
+def markdown(tables: Sequence[tuple[str, Sequence[Setting]]]) -> str:
+    """docs/settings.md: one table per builder method."""
+    out = ["# RoMA's settings", "",
+           "Generated from the settings tables (`rllib_roma/algorithms/roma/roma_settings.py`"
+           ", MAAC's in `rllib_roma/algorithms/maac/maac.py`), which also set the defaults "
+           "and run the checks: `python -m rllib_roma.algorithms.settings_doc > "
+           "docs/settings.md`.", ""]
+    for title, settings in tables:
+        out += [f"## {title}", "", "| setting | default | allowed | what it does |",
+                "|---|---|---|---|"]
+        out += [f"| `{s.name}` | `{s.default!r}` | {_short(s.check.allowed)} | {s.doc} |"
+                for s in settings]
+        out.append("")
+    return "\n".join(out)
