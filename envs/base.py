@@ -26,7 +26,7 @@ next episode, same id) from a real departure.
 
 Joining mid-episode: the body is placed at once and first reported (observation, reward 0)
 by the next ``step()``; it sends no action in that step. RLlib rejects an agent id that
-rejoins within one episode (``env/multi_agent_episode.py:471``), so a mid-episode join
+rejoins within one episode (`MultiAgentEpisode.add_env_step`, ray 2.60), so a mid-episode join
 never reuses a slot that was used earlier in the same episode.
 """
 

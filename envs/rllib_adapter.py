@@ -40,8 +40,9 @@ class RLlibParallelEnv(MultiAgentEnv):
         """Distinct, reproducible streams for each sub-env and env runner.
 
         RLlib's env checker resets every sub-env with ``seed=42``
-        (`utils/pre_checks/env.py:46`) and, without ``config.seed``, the env runner never
-        seeds again: the ``num_envs_per_env_runner`` copies (and all remote runners) would
+        (`check_multiagent_environments`, ray 2.60) and, without ``config.seed``, the env
+        runner never seeds again: the ``num_envs_per_env_runner`` copies (and all remote runners)
+        would
         then play identical episodes. Mixing in the worker index and this adapter's
         creation index keeps seeded runs reproducible and the copies independent.
         """

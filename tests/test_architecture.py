@@ -127,3 +127,14 @@ def test_core_is_the_bottom_layer():
     assert inside == []
     assert edges_from(graph, "rllib_roma.envs", "rllib_roma.core")
     assert edges_from(graph, "rllib_roma.algorithms", "rllib_roma.core")
+
+
+def test_workarounds_cite_rllib_apis_not_source_lines():
+    """A citation such as `algorithm.py:2530` rots on every RLlib upgrade; name the API and
+    the version (`Algorithm.add_module`, ray 2.60) instead."""
+    import re
+
+    cited = [f"{path.relative_to(ROOT)}:{n}" for path in module_files().values()
+             for n, line in enumerate(path.read_text().splitlines(), 1)
+             if re.search(r"\.py:\d+|`:\d+`", line)]
+    assert cited == []

@@ -515,7 +515,7 @@ def test_an_agent_added_on_a_runner_acts_through_the_placeholder_or_is_refused(r
                                                                               algo):
     """RoMA: an agent the env started (here a direct `add_agent` on a runner's env) acts
     through the placeholder (issue 15). A baseline has none: one clear error, not RLlib's
-    bare AssertionError (multi_agent_episode.py:520)."""
+    bare AssertionError (`MultiAgentEpisode.add_env_step`, ray 2.60)."""
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
     cfg = config(algo=algo)

@@ -3,8 +3,8 @@
 Classic config keys map onto `AlgorithmConfig` attributes through RLlib's own
 `AlgorithmConfig.update_from_dict` (old names such as ``num_workers`` or ``lambda``
 included). That method "silently sets even properties ... that do NOT exist"
-(`algorithm_config.py:759`), so a typo would be lost: every key is checked here first. A
-key naming a builder method with a mapping (``training: {lr: 0.001}``,
+(`AlgorithmConfig.update_from_dict`, ray 2.60), so a typo would be lost: every key is
+checked here first. A key naming a builder method with a mapping (``training: {lr: 0.001}``,
 ``dynamic_agents: {few_shot_episodes: 100}``) calls that method.
 """
 
@@ -232,8 +232,9 @@ def checkpoint_config(path: str) -> tuple[type, AlgorithmConfig]:
     state: Any = info["ctor_args_and_kwargs"][0][0]
     config = AlgorithmConfig.from_state(state) if isinstance(state, dict) else state
     # `from_state` copies the state's "class" entry into the config's attributes
-    # (`algorithm_config.py:906`); `to_dict()` then carries it to Tune's trial, where a dict
-    # with "class" goes through `from_state` again, raw keys such as "framework" included
-    # (`algorithm.py:438`), which breaks the trial's config.
+    # (`AlgorithmConfig.from_state`, ray 2.60); `to_dict()` then carries it to Tune's
+    # trial, where a dict with "class" goes through `from_state` again, raw keys such as
+    # "framework" included
+    # (`Algorithm.__init__`, ray 2.60), which breaks the trial's config.
     config.__dict__.pop("class", None)
     return cls, config

@@ -158,7 +158,7 @@ def agent_module_spec(model_config: dict, env, inference_only: bool,
     """The spec of one agent's module, for `Algorithm.add_module` at runtime.
 
     ``inference_only=True``: the env runners build it from this spec as is (RLlib sets it
-    False on the learners' copy, `core/learner/learner.py:836`); the full model config is
+    False on the learners' copy, `Learner.add_module`, ray 2.60); the full model config is
     given here because runtime specs do not get ``config.model_config`` merged in.
     ``module_class``: the algorithm's agent module class (`RoMAConfig.module_classes`).
     """

@@ -499,10 +499,10 @@ class RoMA(Algorithm):
     def _set_up_metrics(self) -> None:
         """RoMA's own parts (replay, sampler, roster), built inside `Algorithm.setup`.
 
-        Why here: RLlib 2.60 calls the ``on_algorithm_init`` callbacks as the last step of
-        `Algorithm.setup` (`algorithm.py:1151`), right after ``_set_up_metrics()``
-        (`algorithm.py:1149`). Built in an overridden ``setup()`` after ``super().setup()``
-        they would not exist yet when such a callback runs (e.g. one that restores a
+        Why here: RLlib calls the ``on_algorithm_init`` callbacks as the last step of
+        `Algorithm.setup`, right after ``_set_up_metrics()`` (ray 2.60). Built in an
+        overridden ``setup()`` after ``super().setup()`` they would not exist yet when such a
+        callback runs (e.g. one that restores a
         checkpoint: `rllib train --restore`), and would overwrite what it restored.
         """
         super()._set_up_metrics()
@@ -525,8 +525,9 @@ class RoMA(Algorithm):
         """RLlib's restore, then the current roster on the restarted runners.
 
         Ray restarts a crashed runner actor with the arguments it was *first* built with
-        (the roster of that time); RLlib's restore (`algorithm.py:2279`) then adds the
-        missing modules and sets the learner's weights. Here each restarted runner also
+        (the roster of that time); RLlib's restore (`Algorithm.restore_env_runners`, ray
+        2.60) then adds the missing modules and sets the learner's weights. Here each restarted
+        runner also
         gets today's ``env_config`` (members) and rebuilds its envs from it — all before
         ``on_env_runners_recreated`` runs and before the runner samples again.
         """
@@ -744,7 +745,7 @@ class RoMA(Algorithm):
             # All modules, always: the shared one has no batch of its own, and a
             # DQN-style `policies=<modules in the batch>` would never sync it.
             # timeout_seconds=None: RLlib's default (0) sends no new weights while the
-            # previous push is not seen as done (`env/env_runner_group.py:807`, one
+            # previous push is not seen as done (`EnvRunnerGroup.sync_weights`, ray 2.60: one
             # "set_state" request in flight per runner), so a runner could act with
             # older weights than reported (seen with `sample_while_learning`). The
             # previous push went out a cycle ago and ran before the runner's current

@@ -16,8 +16,9 @@ class RoMALearner(Learner):
     @override(Learner)
     def should_module_be_updated(self, module_id, multi_agent_batch=None):
         # RLlib drops the batches of modules not in `policies_to_train`
-        # (`core/learner/learner.py:922`, used at `:1209`). Our one joint batch is keyed
-        # `__shared__` and every agent's loss needs it; which parameters train is decided
+        # (`Learner.should_module_be_updated`, used by `Learner.update`, ray 2.60). Our one
+        # joint batch is keyed `__shared__` and every agent's loss needs it; which parameters train
+        # is decided
         # by the optimizers and `requires_grad` (see the torch learner), not here.
         return True
 

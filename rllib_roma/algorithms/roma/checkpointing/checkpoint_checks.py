@@ -1,7 +1,7 @@
 """Checks a checkpoint folder before RLlib reads it, so that a wrong one gets one clear
 error instead of a failure deep inside (a torch optimizer's "parameter group that
 doesn't match", or silently another algorithm: `Checkpointable.from_checkpoint` builds
-whatever class the folder names, `utils/checkpoints.py:465`)."""
+whatever class the folder names, ray 2.60)."""
 
 from __future__ import annotations
 

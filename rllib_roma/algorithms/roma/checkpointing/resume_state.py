@@ -3,7 +3,7 @@ where the stopped one was.
 
 RLlib checkpoints modules, optimizers, connectors and metrics. It keeps no random state
 and no env state (`EnvRunner.get_state`: connectors and module only,
-`env/multi_agent_env_runner.py:722`), so a resumed run draws other exploration noise,
+`MultiAgentEnvRunner.get_state`, ray 2.60), so a resumed run draws other exploration noise,
 other Gumbel samples, other replay batches and other episode starts. Kept here:
 
 * the driver process's random states (torch, numpy, ``random``): with

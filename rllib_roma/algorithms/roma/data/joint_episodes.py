@@ -6,7 +6,7 @@ holding each agent that acted in it. Waiting for the end costs at most one episo
 steps) of delay, and avoids reasoning about lookback buffers in half-episodes.
 
 Bootstrapping: RLlib's flags cannot be trusted for this. It marks *every* agent terminated
-once some terminated and the rest were truncated (`env/multi_agent_episode.py:416`, `:457`),
+once some terminated and the rest were truncated (`MultiAgentEpisode.add_env_step`, ray 2.60),
 and after `concat_episode` of chunks every agent of a time-limited episode reads
 ``is_terminated=True, is_truncated=False`` (checked on 2.60). Our envs say it explicitly:
 an agent that leaves (removed, scheduled or dropped out) has ``infos[agent]["left"]`` on its

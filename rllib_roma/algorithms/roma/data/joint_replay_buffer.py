@@ -2,9 +2,10 @@
 
 RLlib's `MultiAgentEpisodeReplayBuffer` samples each module on its own ("independent") or
 returns per-module columns of different lengths with no row id ("synchronized",
-`utils/replay_buffers/multi_agent_episode_buffer.py:353`, `:1045`), and never the last
-transition of an episode (`:326`). A MADDPG/MATD3 critic needs, for one env step, every
-present agent's (observation, action, reward, next observation) side by side. This buffer
+`MultiAgentEpisodeReplayBuffer.sample`, ray 2.60), and never the last transition of an
+episode (`MultiAgentEpisodeReplayBuffer.add`). A MADDPG/MATD3 critic needs, for one env
+step, every present agent's (observation, action, reward, next observation) side by side. This
+buffer
 stores exactly that: one row per env step, one column per agent present in it.
 
 Row layout (A = most agents ever present in one step, T = token columns in use)::

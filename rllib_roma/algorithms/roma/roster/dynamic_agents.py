@@ -10,7 +10,7 @@ roster; nothing else decides who plays.
 
 Why the driver owns every roster change: an agent id that reaches an env runner before its
 module exists there fails deep inside RLlib (bare ``AssertionError``,
-`env/multi_agent_episode.py:520`). So a join is always, in this order:
+`MultiAgentEpisode.add_env_step`, ray 2.60). So a join is always, in this order:
 
 1. pick the slot ids on a copy of the roster (validated: unknown team, past capacity, ...
    raise one ``ValueError`` before anything changes), start the few-shot bookkeeping;

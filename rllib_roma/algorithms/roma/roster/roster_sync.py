@@ -9,10 +9,10 @@ A join is one learner call and then one call per env runner, in this order:
    the new modules (built ``inference_only=True``), set those weights, and give its
    ``env_config`` and each of its live envs today's roster (`TeamParticleEnv.set_roster`).
 
-Why not `Algorithm.add_module` (`algorithms/algorithm.py:2530`): per module it makes one
+Why not `Algorithm.add_module` (ray 2.60): per module it makes one
 learner call, one call per runner, and a weight sync that the runners ignore for a module
 they just built — a sync's state carries ``weights_seq_no`` and a runner takes only newer
-ones (`env/multi_agent_env_runner.py:771`, ray-project/ray#61960). The weights here carry
+ones (`MultiAgentEnvRunner.set_state`, ray 2.60, ray-project/ray#61960). The weights here carry
 no sequence number, so every runner applies them. The driver's config is changed as
 `Algorithm.add_module` changes it (`policies`, `rl_module_spec`).
 
@@ -30,7 +30,7 @@ from rllib_roma.algorithms.roma.roster.dynamic_agents import RosterChange
 
 def set_env_config(config, env_config: dict) -> None:
     """Replaces a frozen config's ``env_config``, as `Algorithm.add_module` changes a
-    frozen config (`algorithm.py:2605`)."""
+    frozen config (`Algorithm.add_module`, ray 2.60)."""
     config._is_frozen = False
     config.env_config = env_config
     config.freeze()

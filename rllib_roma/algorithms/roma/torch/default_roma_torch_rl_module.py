@@ -421,7 +421,8 @@ class RoMAMultiRLModule(MultiRLModule):
     def _act(self, batch, explore: bool, t: int | None):
         missing = [m for m in batch if m not in self]
         if missing:
-            # Else RLlib fails later with a bare AssertionError (multi_agent_episode.py:520).
+            # Else RLlib fails later with a bare AssertionError
+            # (`MultiAgentEpisode.add_env_step`, ray 2.60).
             raise ValueError(
                 f"agent(s) {missing} act on this env runner but have no module here: the env "
                 "started them on its own, which only RoMA takes (its newcomer placeholder "

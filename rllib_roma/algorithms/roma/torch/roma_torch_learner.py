@@ -68,8 +68,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 continue
             # Agent modules: selectors may learn faster (`selector_lr`); each group keeps
             # its rate as "base_lr". No RLlib lr schedule: `after_gradient_based_update`
-            # would reset the rate every update (`core/learner/learner.py:1463`), and a
-            # few-shot phase sets its own (`set_trainable_agents`).
+            # would reset the rate every update (`Learner.after_gradient_based_update`,
+            # ray 2.60), and a few-shot phase sets its own (`set_trainable_agents`).
             selectors = [p for n, p in module.named_parameters()
                          if n.endswith("_selector") and any(p is q for q in params)]
             others = [p for p in params if not any(p is q for q in selectors)]
@@ -338,8 +338,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         """Polyak: target ← (1 − τ)·target + τ·online, over every module's
         `TargetNetworkAPI.get_target_network_pairs`; targets of frozen (few-shot)
         parameters stay as they are. (RLlib's `update_target_network` averages the whole
-        state dict, `rllib/utils/torch_utils.py:682`, which would pull a frozen
-        parameter's target toward it during a few-shot phase.)"""
+        state dict (ray 2.60), which would pull a frozen parameter's target toward it during
+        a few-shot phase.)"""
         for module_id in self.module.keys():
             module = self.module[module_id].unwrapped()
             if not isinstance(module, TargetNetworkAPI) or module.inference_only:
