@@ -47,7 +47,7 @@ def load_anchors(path: str | Path | None = None) -> dict:
     if not p.is_file():
         raise FileNotFoundError(
             f"anchors file {str(p)!r} does not exist; create it with "
-            "`python benchmarks/anchors.py` (from the repository root)"
+            "`python -m benchmarks.anchors` (from the repository root)"
         )
     doc = json.loads(p.read_text())
     if not isinstance(doc, dict) or "results" not in doc:

@@ -74,7 +74,7 @@ class MAACConfig(RoMAConfig):
             setattr(self, k, v)
         self.hidden_dim, self.num_heads = 128, 4
         self.actor_lr = self.critic_lr = 1e-3
-        # tau: the parity sweep's best (benchmarks/sweep_baselines.sh, Finding Home 2g2r,
+        # tau: the parity sweep's best (benchmarks/studies/sweep_baselines.sh, Finding Home 2g2r,
         # seed 0: episodes to 0.8 at 1e-3 / 3e-3 / 1e-2 / 3e-2: 2000 / 1252 / 752 / 752,
         # final 0.92 / 1.11 / 1.20 / 1.15); MAAC's own is 1e-3.
         self.tau, self.policy_delay = 1e-2, 1

@@ -42,7 +42,7 @@ class MATD3AttentionConfig(RoMAConfig):
         super().__init__(algo_class=algo_class or MATD3Attention)
         for k, v in MATD3_ATTENTION_FIXED.items():
             setattr(self, k, v)
-        # The parity sweep's best (benchmarks/sweep_baselines.sh, Finding Home 2g2r, seed 0:
+        # The parity sweep's best (benchmarks/studies/sweep_baselines.sh, Finding Home 2g2r, seed 0:
         # episodes to 0.8 at lr 3e-4 / 1e-3 / 3e-3 / 1e-2: 1500 / 1252 / 1000 / 1000, final
         # 1.15 / 1.17 / 1.16 / 1.10); RoMA keeps the paper's 1e-3.
         self.actor_lr = self.critic_lr = 3e-3

@@ -3,7 +3,7 @@ one that earns the most.
 
 Why: a newcomer's type is not in its observation, so its ID embedding must say it. Its
 gradient few-shot alone is unreliable (from the all-agents mean, newcomer scores 0.19 →
-0.35, 0.50 → 0.17, 0.40 → 0.68 over 1000 episodes at 3g3r, `benchmarks/few_shot.py`):
+0.35, 0.50 → 0.17, 0.40 → 0.68 over 1000 episodes at 3g3r, `benchmarks/studies/few_shot.py`):
 the policy follows the frozen critic, which does not know the newcomer yet. The shared layers
 already know every *existing* identity, though. So each newcomer in turn wears each
 option for ``episodes_per_option`` training episodes — the mean of all agents (its
