@@ -518,7 +518,7 @@ def test_an_agent_added_on_a_runner_acts_through_the_placeholder_or_is_refused(r
     bare AssertionError (`MultiAgentEpisode.add_env_step`, ray 2.60)."""
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
-    cfg = config(algo=algo)
+    cfg = config(algo=algo).with_agent_policies()     # what the algorithm builds from
     cfg.validate()
     runner = MultiAgentEnvRunner(config=cfg)
     try:

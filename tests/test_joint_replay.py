@@ -13,10 +13,11 @@ def _runner(env_config):
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
     cfg = (RoMAConfig().environment("finding_home", env_config=env_config)
-           .env_runners(num_env_runners=0, num_envs_per_env_runner=2).training(**TINY))
+           .env_runners(num_env_runners=0, num_envs_per_env_runner=2).training(**TINY)
+           .with_agent_policies())                    # what the algorithm builds from
     cfg.validate()
-    # RoMA's validate() hands an env schedule to the algorithm's driver; this bare runner
-    # (random actions, no algorithm) lets the envs apply it themselves.
+    # RoMA's environment() hands an env schedule to the algorithm's driver; this bare
+    # runner (random actions, no algorithm) lets the envs apply it themselves.
     if cfg.agent_schedule is not None:
         cfg.env_config = {**cfg.env_config, "schedule": cfg.agent_schedule}
     return MultiAgentEnvRunner(config=cfg), cfg
