@@ -22,7 +22,7 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from roma_helpers import TINY  # noqa: E402
+from roma_helpers import TINY, local_learner  # noqa: E402
 
 #: Learning starts after 3 iterations (300 rows), the join comes after 4, then a long
 #: few-shot phase.
@@ -45,7 +45,7 @@ def config(checkpoint_replay: bool):
 
 def describe(algo, iteration, result=None, checkpoint=None) -> dict:
     dyn = algo.dynamic_agents
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     losses = (result or {}).get("learners", {}).get("__shared__", {})
     return {"iteration": iteration, "phase": dyn.phase, "members": dyn.members,
             "few_shot_episodes_left": dyn.remaining_few_shot_episodes(),
@@ -98,7 +98,7 @@ def main():
             checkpoint = str(out / f"ckpt_{it}")
             os.rename(tmp, checkpoint)
         write(describe(algo, it, result, checkpoint))
-    state = algo.learner_group._learner.module.get_state()
+    state = local_learner(algo).module.get_state()
     np.savez(out / "weights.npz", **{f"{m}/{k}": v for m, sd in state.items()
                                     for k, v in sd.items()})
     algo.stop()

@@ -26,6 +26,13 @@ def algorithm_class(name: str):
     return getattr(rllib_roma, name)
 
 
+def local_learner(algo):
+    """The algorithm's learner in this process (``num_learners=0``), through RLlib's public
+    `LearnerGroup.foreach_learner` (a local learner returns the object itself)."""
+    results = algo.learner_group.foreach_learner(lambda learner: learner)
+    return results.result_or_errors[0].get()
+
+
 def build_module(env="finding_home", env_config=None, inference_only=False, seed=0, **training):
     cfg = RoMAConfig().environment(env, env_config=env_config or {}).training(**training)
     probe = cfg.make_probe_env()
@@ -111,7 +118,7 @@ def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr
     from rllib_roma.evaluation import greedy_actions
 
     env = make_env("finding_home", **env_config)
-    m = algo.learner_group._learner.module
+    m = local_learner(algo).module
     agents = [m[a] for a in m.agent_module_ids()]
     params = list(m.shared.policy.parameters()) + [
         p for a in agents for p in (a.policy_embedding, a.policy_selector)]

@@ -5,7 +5,7 @@ parametrized over all three algorithms (test_roma_algorithm.py, test_dynamic_age
 import numpy as np
 import pytest
 import torch
-from roma_helpers import TINY, config_class, snapshot, train_until_learning
+from roma_helpers import TINY, config_class, local_learner, snapshot, train_until_learning
 
 from rllib_roma import SHARED_MODULE_ID
 from rllib_roma.evaluation import evaluate
@@ -39,7 +39,7 @@ def moved(before, after):
 def test_what_is_shared_and_what_each_agent_owns(ray_session, algo):
     built = config(algo).build_algo()
     try:
-        m = built.learner_group._learner.module
+        m = local_learner(built).module
         shared = dict(m[SHARED_MODULE_ID].named_parameters())
         # Shared: the attention layers (with their input/output projections); no token
         # encoder, no head. Each agent: its own encoders and heads, no ID embedding and
@@ -62,7 +62,7 @@ def test_transfer_on_join_new_encoders_for_all_frozen_attention_and_old_heads(
     built = config(algo).build_algo()
     try:
         train_until_learning(built)
-        lrn = built.learner_group._learner
+        lrn = local_learner(built)
         m = lrn.module
         p_before_join, _ = snapshot(lrn)
         assert built.add_agents("green") == [NEW]
@@ -149,7 +149,7 @@ def test_short_training_run_raises_finding_home_return(ray_session, algo, traini
              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
              .training(**FAST_LEARNING, **training).debugging(seed=0)).build_algo()
     try:
-        module = built.learner_group._learner.module
+        module = local_learner(built).module
         start = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
         for _ in range(500):
             built.train()

@@ -23,7 +23,7 @@ def child() -> dict:
     import numpy as np
     import ray
     from ray.cluster_utils import Cluster
-    from roma_helpers import TINY
+    from roma_helpers import TINY, local_learner
 
     from rllib_roma import RoMAConfig
     from rllib_roma.ray_setup import init_ray
@@ -73,7 +73,7 @@ def child() -> dict:
                     "members": [sorted(e.members) for e in envs]}
 
         runners = algo.env_runner_group.foreach_env_runner(on_runner, local_env_runner=False)
-        learner = algo.learner_group._learner.module
+        learner = local_learner(algo).module
         same = all(
             np.array_equal(w, learner[m].state_dict()[k].detach().numpy())
             for r in runners for m, ws in r["weights"].items() for k, w in ws.items()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 from rllib_roma.envs import make_env
-from roma_helpers import TINY, changed, snapshot, train_until_learning
+from roma_helpers import TINY, changed, local_learner, snapshot, train_until_learning
 from test_entity_token_contract import Depot
 
 from rllib_roma import MAACConfig, MATD3AttentionConfig, RoMA, RoMAConfig
@@ -63,7 +63,7 @@ def test_target_policy_smoothing_adds_noise_clipped_to_the_bound(ray_session, no
     algo = config().training(target_noise=noise, target_noise_clip=clip).build_algo()
     try:
         train_until_learning(algo, iters=1)
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
         b = {k: torch.as_tensor(v) for k, v in algo.replay.sample(64).items()}
         flat = (b["agent_slot"] >= 0).nonzero(as_tuple=True)
         args = (b["next_tokens"][flat].float(), b["next_mask"][flat].bool(),
@@ -89,7 +89,7 @@ def test_a_join_with_box_actions_freezes_the_shared_weights_bitwise(ray_session)
     try:
         train_until_learning(algo)
         assert algo.add_agents("green") == ["green_1"]
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
         p0, _ = snapshot(lrn)
         result = algo.train()
         assert result["dynamic_agents"]["phase"] == "few_shot"
@@ -148,7 +148,7 @@ def test_matd3_attention_trains_with_box_actions(ray_session):
             .debugging(seed=0)).build_algo()
     try:
         train_until_learning(algo)
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
         assert int(lrn.module.shared.critic_update_count) > 0
         assert algo.replay._data["actions"].shape[-1] == 5
     finally:

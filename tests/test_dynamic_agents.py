@@ -16,6 +16,7 @@ from roma_helpers import (
     algorithm_class,
     changed,
     config_class,
+    local_learner,
     snapshot,
     train_until_learning,
     tune_two_iterations,
@@ -47,7 +48,7 @@ def learning_in_phase(algo, old, new):
 
 
 def learner(algo):
-    return algo.learner_group._learner
+    return local_learner(algo)
 
 
 def test_few_shot_freezes_all_but_the_new_agent_bitwise_then_everything_trains(ray_session):

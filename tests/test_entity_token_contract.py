@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 
 from rllib_roma import RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import env_model_config
@@ -136,7 +136,7 @@ def test_roma_trains_on_a_third_party_env_with_a_join(ray_session):
         for _ in range(3):
             algo.train()
         assert algo.add_agents("hauler") == ["hauler_0"]        # its type from the spec
-        assert "hauler_0" in algo.learner_group._learner.module.keys()
+        assert "hauler_0" in local_learner(algo).module.keys()
         assert algo.dynamic_agents.phase == "few_shot"
         seen = set()
         for _ in range(4):

@@ -9,7 +9,7 @@ import pytest
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from rllib_roma.envs import FindingHomeEnv
-from roma_helpers import TINY, changed, snapshot
+from roma_helpers import TINY, changed, local_learner, snapshot
 
 from rllib_roma import RoMA, RoMAConfig
 from rllib_roma.algorithms.roma.default_roma_rl_module import (
@@ -134,7 +134,7 @@ def runner_modules(algo):
 def test_arrivals_on_two_remote_runners_become_modules_with_the_phase_frozen(ray_session):
     algo = config({**FH, "arrival_prob": 0.5}, few_shot_episodes=40).build_algo()
     try:
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
         frozen_checked = placeholder_rows_checked = False
         while algo.dynamic_agents.episodes < 50:
             known = set(algo.dynamic_agents.modules)
@@ -211,7 +211,7 @@ def test_a_checkpoint_after_an_env_started_join_restores_with_its_module(ray_ses
     restored = RoMA.from_checkpoint(path)
     try:
         assert sorted(restored.dynamic_agents.modules) == modules
-        assert set(modules) <= set(restored.learner_group._learner.module.keys())
+        assert set(modules) <= set(local_learner(restored).module.keys())
         restored.train()
     finally:
         restored.stop()
@@ -292,7 +292,7 @@ def test_roma_trains_through_a_third_party_env_that_spawns_an_agent_at_step_7(ra
             seen |= set(result["env_runners"].get("agent_episode_returns_mean", {}))
             own_module |= set(result["env_runners"].get("module_episode_returns_mean", {}))
         assert algo.dynamic_agents.modules == ["rover_0", "rover_1"]
-        assert "rover_1" in algo.learner_group._learner.module.keys()
+        assert "rover_1" in local_learner(algo).module.keys()
         assert "rover_1" in seen
         assert {"rover_1", NEWCOMER_MODULE_ID} <= own_module   # first the placeholder, then
         # its own module (RLlib's per-module returns name the module each episode used)

@@ -8,7 +8,7 @@ import numpy as np
 import ray
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from rllib_roma.envs.finding_home import FindingHomeEnv
-from roma_helpers import TINY, changed, snapshot, train_until_learning
+from roma_helpers import TINY, changed, local_learner, snapshot, train_until_learning
 
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
 
@@ -33,7 +33,7 @@ class RecordRestarts(RLlibCallback):
 
     def on_env_runners_recreated(self, *, algorithm, env_runner_group, env_runner_indices,
                                  is_evaluation, **kwargs):
-        learner = algorithm.learner_group._learner.module
+        learner = local_learner(algorithm).module
         RESTARTS.append((env_runner_group.foreach_env_runner(
             runner_view, remote_worker_ids=list(env_runner_indices), local_env_runner=False),
             {m: {k: v.detach().numpy().copy() for k, v in learner[m].state_dict().items()}
@@ -84,7 +84,7 @@ def test_a_killed_env_runner_restarts_with_modules_weights_and_roster(ray_sessio
         joined = algo.add_agents("green")
         algo.train()
         assert algo.dynamic_agents.phase == "few_shot"
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
         frozen = {SHARED_MODULE_ID, "green_0", "red_0"}
         before, _ = snapshot(lrn)
         rows_before = len(algo.replay)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 from rllib_roma.envs.policies import scripted_actions
-from roma_helpers import CLONABLE, TINY, clone_scripted_policy
+from roma_helpers import CLONABLE, TINY, clone_scripted_policy, local_learner
 
 import rllib_roma.evaluation as evaluation
 from rllib_roma import RoMAConfig
@@ -92,7 +92,7 @@ def test_episodes_side_by_side_play_as_one_after_another(ray_session):
     the returns and touches are those of playing the seeds one at a time."""
     algo = config({"num_green": 2, "num_red": 2, "capacity": 4}).build_algo()
     try:
-        module = algo.learner_group._learner.module
+        module = local_learner(algo).module
         env_config = {**algo.config.env_config, "members": algo.dynamic_agents.members}
 
         def kinds(env, a):
@@ -155,7 +155,7 @@ def test_default_start_never_reads_the_team(ray_session):
     for team in ("green", "red"):
         algo = config(init_search_episodes=4).build_algo()
         try:
-            m = algo.learner_group._learner.module
+            m = local_learner(algo).module
             (new,) = algo.add_agents(team)
             expected = {n: (p + dict(m["red_0"].named_parameters())[n]) / 2
                         for n, p in m["green_0"].named_parameters()}
@@ -186,7 +186,7 @@ def test_a_newcomer_trains_as_soon_as_its_search_has_chosen(ray_session):
     try:
         algo.add_agents("green")
         algo.add_agents("red")
-        lrn, dyn = algo.learner_group._learner, algo.dynamic_agents
+        lrn, dyn = local_learner(algo), algo.dynamic_agents
         while dyn.search is not None and dyn.search.current[0] == "green_1":
             assert sorted(set(lrn.module.keys()) - set(lrn.frozen_module_ids())) == []
             algo.train()
@@ -199,7 +199,7 @@ def test_a_newcomer_trains_as_soon_as_its_search_has_chosen(ray_session):
 def test_all_mean_and_random_starts(ray_session):
     algo = config(new_agent_init="all_mean").build_algo()
     try:
-        m = algo.learner_group._learner.module
+        m = local_learner(algo).module
         algo.add_agents("red")
         assert torch.allclose(m["red_1"].critic_embedding,
                               (m["green_0"].critic_embedding + m["red_0"].critic_embedding) / 2)
@@ -208,7 +208,7 @@ def test_all_mean_and_random_starts(ray_session):
         algo.stop()
     algo = config(new_agent_init="random").build_algo()
     try:
-        m = algo.learner_group._learner.module
+        m = local_learner(algo).module
         algo.add_agents("red")
         assert torch.equal(m["red_1"].policy_selector, torch.zeros_like(
             m["red_1"].policy_selector))                            # uniform mix, as built
@@ -220,7 +220,7 @@ def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
     algo = config(few_shot_lr=0.02, few_shot_episodes=4, new_agent_init="all_mean") \
         .training(selector_lr=5e-3).build_algo()
     try:
-        lrn = algo.learner_group._learner
+        lrn = local_learner(algo)
 
         def lrs(mid):
             """{network: {"embedding" / "selector": lr}}."""
@@ -309,7 +309,7 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
     algo = config.build_algo()
     try:
         clone_scripted_policy(algo, LEARN_ENV)
-        m = algo.learner_group._learner.module
+        m = local_learner(algo).module
         (new,) = algo.add_agents("red")
         frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
                   for n, t in m[mid].state_dict().items() if n != "critic_update_count"}

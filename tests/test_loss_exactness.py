@@ -11,7 +11,7 @@ agent that joined (absent in the first rows) and one that left (absent in the la
 import numpy as np
 import pytest
 import torch
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 from torch.nn import functional as F
 
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
@@ -36,7 +36,7 @@ def learner_and_batch(ray_session):
         slot[-5:, left] = -1                      # gone in the last rows
         b["next_present"][-6, left] = False       # its last step
         batch = {k: torch.as_tensor(v) for k, v in b.items()}
-        yield algo.learner_group._learner, batch
+        yield local_learner(algo), batch
     finally:
         algo.stop()
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from mpe2 import simple_adversary_v3, simple_push_v3, simple_spread_v4, simple_tag_v4
 from rllib_roma.envs import EntityTokenWrapper, RLlibParallelEnv, make_mpe2_env
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 
 from rllib_roma import MATD3AttentionConfig, RoMAConfig
 from rllib_roma.core.entity_tokens import read_spec
@@ -137,7 +137,7 @@ def test_roma_and_its_baseline_train_on_the_wrapped_scenarios(ray_session, confi
         updates = 0
         for _ in range(3):
             result = algo.train()
-            updates = int(algo.learner_group._learner.module.shared.critic_update_count)
+            updates = int(local_learner(algo).module.shared.critic_update_count)
         assert updates > 0
         assert np.isfinite(result["learners"]["__shared__"]["critic_loss"])
         assert algo.dynamic_agents.members == list(

@@ -8,7 +8,7 @@ import pytest
 from ray.tune.registry import register_env
 from rllib_roma.envs.finding_home import FindingHomeEnv
 from rllib_roma.envs.rllib_adapter import RLlibTeamEnv
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 
 from rllib_roma import MAACConfig, RoMA, RoMAConfig
 
@@ -107,10 +107,10 @@ def test_a_refused_restore_changes_nothing_and_training_goes_on(checkpoints, nam
     try:
         algo.train()
         before = {m: {k: np.array(v, copy=True) for k, v in s.items()} for m, s in
-                  algo.learner_group._learner.module.get_state().items()}
+                  local_learner(algo).module.get_state().items()}
         with pytest.raises(ValueError, match=needle):
             algo.restore_from_path(str(checkpoints / name))
-        after = algo.learner_group._learner.module.get_state()
+        after = local_learner(algo).module.get_state()
         assert sorted(after) == sorted(before)
         assert all(np.array_equal(before[m][k], after[m][k]) for m in before
                    for k in before[m])

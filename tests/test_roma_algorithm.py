@@ -8,6 +8,7 @@ from roma_helpers import (
     TINY,
     algorithm_class,
     config_class,
+    local_learner,
     tune_two_iterations,
 )
 
@@ -43,7 +44,7 @@ def test_policies_are_one_module_per_agent_plus_shared(ray_session, algo):
         # Runners are inference-only: no critic and no target weights there.
         for mid in algo.config.policies:
             runner_keys = set(algo.env_runner.module[mid].state_dict())
-            learner_keys = set(algo.learner_group._learner.module[mid].state_dict())
+            learner_keys = set(local_learner(algo).module[mid].state_dict())
             assert not any("critic" in k or "target" in k for k in runner_keys), mid
             assert any("critic" in k for k in learner_keys), mid
             assert runner_keys < learner_keys
@@ -57,10 +58,10 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path, al
     try:
         for _ in range(3):
             algo.train()
-        assert algo.learner_group._learner.module[SHARED_MODULE_ID].critic_update_count > 0
+        assert local_learner(algo).module[SHARED_MODULE_ID].critic_update_count > 0
         obs = _obs()
         before = greedy_actions(algo.env_runner.module, obs)
-        count = int(algo.learner_group._learner.module[SHARED_MODULE_ID].critic_update_count)
+        count = int(local_learner(algo).module[SHARED_MODULE_ID].critic_update_count)
         path = algo.save_to_path(str(tmp_path / "ckpt"))
     finally:
         algo.stop()
@@ -68,9 +69,9 @@ def test_checkpoint_round_trip_gives_identical_actions(ray_session, tmp_path, al
     try:
         assert type(restored) is algorithm_class(name)
         after = greedy_actions(restored.env_runner.module, obs)
-        learner_after = greedy_actions(restored.learner_group._learner.module, obs)
+        learner_after = greedy_actions(local_learner(restored).module, obs)
         assert before == after == learner_after
-        shared = restored.learner_group._learner.module[SHARED_MODULE_ID]
+        shared = local_learner(restored).module[SHARED_MODULE_ID]
         assert int(shared.critic_update_count) == count       # policy_delay phase kept
         restored.train()                                      # and it trains on
     finally:
@@ -102,7 +103,7 @@ def test_ablations_build_and_train(ray_session, ablation):
             result = algo.train()
         losses = result["learners"][SHARED_MODULE_ID]
         assert np.isfinite(losses["critic_loss"])
-        agent = algo.learner_group._learner.module["green_0"]
+        agent = local_learner(algo).module["green_0"]
         if "ensemble_heads" in ablation:
             assert hasattr(agent, "policy_head") and not hasattr(agent, "policy_selector")
         else:
@@ -183,7 +184,7 @@ def test_mixed_predator_prey_trains_with_two_agent_types(ray_session):
         for _ in range(3):
             result = algo.train()
         assert np.isfinite(result["learners"][SHARED_MODULE_ID]["critic_loss"])
-        module = algo.learner_group._learner.module
+        module = local_learner(algo).module
         assert module.cfg["agent_types"] == ["predator", "prey"]
         assert module["prey_0"].policy_selector.shape == (2,)        # K = number of types
         # Per-agent rewards reach the learner as they are (mixed setting): prey and
@@ -205,7 +206,7 @@ def test_remote_env_runner_gets_every_module_including_shared(ray_session, algo)
     try:
         for _ in range(3):
             algo.train()
-        learner_state = algo.learner_group._learner.module.get_state(inference_only=True)
+        learner_state = local_learner(algo).module.get_state(inference_only=True)
 
         def runner_state(r):
             return r.module.get_state()

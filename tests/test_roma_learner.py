@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
 
@@ -22,7 +22,7 @@ def algo(ray_session):
 
 
 def test_every_parameter_is_in_exactly_one_optimizer(algo):
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     seen = {}
     for mid in learner.module.keys():
         for _, optim in learner.get_optimizers_for_module(mid):
@@ -38,7 +38,7 @@ def test_every_parameter_is_in_exactly_one_optimizer(algo):
 
 
 def test_each_shared_parameter_steps_once_per_update(algo):
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     shared = learner.module[SHARED_MODULE_ID]
     while len(algo.replay) < 150:
         algo.train()
@@ -61,7 +61,7 @@ def test_each_shared_parameter_steps_once_per_update(algo):
 
 
 def test_gradient_clipping_applies_to_the_shared_module(algo):
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     shared = learner.module[SHARED_MODULE_ID]
     grads = {learner.get_param_ref(p): torch.full_like(p, 100.0)
              for p in shared.critic_parameters()}
@@ -71,7 +71,7 @@ def test_gradient_clipping_applies_to_the_shared_module(algo):
 
 
 def test_td3_target_by_hand(algo):
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     while len(algo.replay) < 8:
         algo.train()
     b = algo.replay.sample(4)
@@ -107,7 +107,7 @@ def test_td3_target_by_hand(algo):
     ("global", [2.5, 2.5, 2.5, 2.5]),
 ])
 def test_reward_modes(algo, mode, expected):
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     slot = torch.tensor([[0, 1, 8, 9]])
     r = torch.tensor([[1.0, 2.0, 3.0, 4.0]])
     old = learner.config.reward_mode
@@ -124,7 +124,7 @@ def test_polyak_pairs_cover_every_target_and_frozen_targets_stay(algo):
     learning agent's targets move, the rest stay bitwise unchanged."""
     from ray.rllib.core.rl_module.apis import TargetNetworkAPI
 
-    learner = algo.learner_group._learner
+    learner = local_learner(algo)
     m = learner.module
     pairs = {}                                          # module id → [(online p, target t)]
     for mid in m.keys():

@@ -9,6 +9,7 @@ at 0.05 -9.5 after 400 (measured, seed 0).
 """
 
 import pytest
+from roma_helpers import local_learner
 
 from rllib_roma import RoMAConfig
 from rllib_roma.evaluation import evaluate
@@ -31,7 +32,7 @@ def test_short_training_run_raises_finding_home_return(ray_session, continuous, 
               .debugging(seed=0))
     algo = config.build_algo()
     try:
-        module = algo.learner_group._learner.module
+        module = local_learner(algo).module
         start = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
         for _ in range(iterations):
             algo.train()

@@ -3,7 +3,7 @@ exactly one cycle old; synchronous again while a few-shot phase runs (issue 9)."
 
 import torch
 from ray.rllib.callbacks.callbacks import RLlibCallback
-from roma_helpers import TINY
+from roma_helpers import TINY, local_learner
 
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
 
@@ -46,7 +46,7 @@ def build(sample_while_learning):
 def acting_vs_learner_weights(algo, iterations):
     """[(checksum the iteration's samples were played with, learner checksums after
     each earlier iteration)]."""
-    module = algo.learner_group._learner.module
+    module = local_learner(algo).module
     after = []                                   # learner weights after iteration j
     seen = []
     for _ in range(iterations):
@@ -80,13 +80,13 @@ def test_a_join_collects_what_is_in_flight_and_the_few_shot_phase_samples_in_syn
         rows = algo.replay.num_added
         new = algo.add_agents("red")
         assert algo._sampler.in_flight == 0 and algo.replay.num_added > rows  # collected
-        assert new[0] in algo.learner_group._learner.module.keys()
+        assert new[0] in local_learner(algo).module.keys()
         seen, after = acting_vs_learner_weights(algo, 4)
         assert algo.dynamic_agents.phase == "few_shot"
         assert algo._sampler.in_flight == 0
         assert len(set(after[1:])) == 3               # the newcomer's weights move
         assert seen[1:] == after[:-1]                 # synchronous: the latest weights
-        newcomer = algo.learner_group._learner.module[new[0]]
+        newcomer = local_learner(algo).module[new[0]]
         assert torch.isfinite(newcomer.policy_embedding).all()
     finally:
         algo.stop()
