@@ -4,17 +4,17 @@ Training loop (paper VI.B), one `training_step` = one cycle::
 
     sample env_steps_per_cycle (100) env steps from the env runners (or, with
       sample_while_learning, collect the ones sampled during the last cycle's updates
-      and send the next request: `cycle_sampler.py`)
+      and send the next request: `data/cycle_sampler.py`)
       → finished episodes → joint rows (every present agent side by side) → joint replay
     if replay ≥ num_steps_sampled_before_learning_starts:
       critic_updates_per_cycle (4) × learner_group.update(batch of 1024 joint rows)
           every policy_delay-th (2nd) update also steps the policies and the targets
       push all modules' weights (the shared one included) to every env runner
     DynamicAgentsCallback.on_train_result: schedule joins/leaves that came due, end of a
-      few-shot phase, removal of long-absent modules (`dynamic_agents.py`)
+      few-shot phase, removal of long-absent modules (`roster/dynamic_agents.py`)
 
 Agents join and leave through `RoMA.add_agents` / `RoMA.remove_agents`, the env's
-``schedule`` or random ``dropout_prob``; see `dynamic_agents.py` for the order of events
+``schedule`` or random ``dropout_prob``; see `roster/dynamic_agents.py` for the order of events
 that guarantees a module exists on every env runner before its agent's first step.
 """
 
