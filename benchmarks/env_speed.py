@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from mpe2 import simple_spread_v3, simple_tag_v3
+from mpe2 import simple_spread_v4, simple_tag_v4
 from rllib_roma.envs import FindingHomeEnv, PredatorPreyEnv
 
 from benchmarks.lib import RESULTS
@@ -56,7 +56,7 @@ def rows() -> list[dict]:
         return lambda: FindingHomeEnv(num_green=n, num_red=n, capacity=cap)
 
     def spread(n):
-        return lambda: simple_spread_v3.parallel_env(N=n)
+        return lambda: simple_spread_v4.parallel_env(N=n)
 
     return [
         {"row": "FH 2g2r vs simple_spread N=4", "agents": 4,
@@ -69,7 +69,7 @@ def rows() -> list[dict]:
          "ours": ("predator_prey 3v1 2obs cap8",
                   lambda: PredatorPreyEnv(num_predators=3, num_prey=1, num_obstacles=2)),
          "ref": ("simple_tag 3adv 1good 2obs",
-                 lambda: simple_tag_v3.parallel_env(num_adversaries=3, num_good=1,
+                 lambda: simple_tag_v4.parallel_env(num_adversaries=3, num_good=1,
                                                     num_obstacles=2))},
         {"row": "FH 8g8r capacity 32 vs capacity 8", "agents": 16, "capacity_check": True,
          "ours": ("finding_home 8g8r cap32", fh(8, 32)), "ref": ("finding_home 8g8r cap8", fh(8))},

@@ -138,3 +138,17 @@ def test_workarounds_cite_rllib_apis_not_source_lines():
              for n, line in enumerate(path.read_text().splitlines(), 1)
              if re.search(r"\.py:\d+|`:\d+`", line)]
     assert cited == []
+
+
+def test_the_04_import_path_of_the_token_contract_still_works_and_warns():
+    import importlib
+    import sys
+
+    import pytest
+
+    from rllib_roma.core import EntityTokenSpec
+
+    sys.modules.pop("rllib_roma.entity_tokens", None)
+    with pytest.warns(DeprecationWarning, match=r"moved to rllib_roma.core"):
+        old = importlib.import_module("rllib_roma.entity_tokens")
+    assert old.EntityTokenSpec is EntityTokenSpec
