@@ -152,3 +152,17 @@ def test_the_04_import_path_of_the_token_contract_still_works_and_warns():
     with pytest.warns(DeprecationWarning, match=r"moved to rllib_roma.core"):
         old = importlib.import_module("rllib_roma.entity_tokens")
     assert old.EntityTokenSpec is EntityTokenSpec
+
+
+def test_a_04_checkpoints_callback_path_still_unpickles():
+    """RLlib unpickles the config a checkpoint was built with; 0.4 saved the callback under
+    `algorithms/roma/dynamic_agents_callback` (checked once on a real 0.4.0 checkpoint:
+    it restores and trains, CHANGELOG 0.5.0)."""
+    import pickle
+
+    from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (
+        DynamicAgentsCallback,
+    )
+
+    old = b"crllib_roma.algorithms.roma.dynamic_agents_callback\nDynamicAgentsCallback\n."
+    assert pickle.loads(old) is DynamicAgentsCallback
