@@ -1,5 +1,7 @@
 """Small builders shared by the RoMA tests."""
 
+import copy
+
 import numpy as np
 import torch
 
@@ -43,7 +45,7 @@ def build_module(env="finding_home", env_config=None, inference_only=False, seed
     spec = roma_module_spec(mc, agents, probe.observation_spaces[first],
                             probe.action_spaces[first], inference_only,
                             classes=cfg.module_classes())
-    return spec.build(), probe
+    return spec.build(), copy.deepcopy(probe)     # stepped by the tests: not the shared probe
 
 
 def joint_batch(probe, seed=0, steps=3):
