@@ -44,6 +44,7 @@ from rllib_roma.algorithms.roma.roma_settings import (
     docstring,
     number_above,
     number_at_least,
+    set_provided,
 )
 
 #: MAAC's own settings (on top of RoMA's names for what means the same).
@@ -87,11 +88,8 @@ class MAACConfig(RoMAConfig):
     def training(self, *, reward_scale: float = NotProvided,
                  attention_regularization: float = NotProvided,
                  critic_grad_clip: float = NotProvided, **kwargs) -> MAACConfig:
-        for name, value in (("reward_scale", reward_scale),
-                            ("attention_regularization", attention_regularization),
-                            ("critic_grad_clip", critic_grad_clip)):
-            if value is not NotProvided:
-                setattr(self, name, value)
+        set_provided(self, {"reward_scale": reward_scale, "critic_grad_clip": critic_grad_clip,
+                            "attention_regularization": attention_regularization})
         return super().training(**kwargs)
 
     training.__doc__ = docstring(

@@ -60,10 +60,12 @@ from rllib_roma.algorithms.roma.default_roma_rl_module import (
 )
 from rllib_roma.algorithms.roma.roma_settings import (
     DYNAMIC_AGENTS_SETTINGS,
+    RLLIB_CHECKS,
     TRAINING_SETTINGS,
     Setting,
     check_settings,
     docstring,
+    set_provided,
 )
 from rllib_roma.algorithms.roma.roster.dynamic_agents import DynamicAgents, initial_members
 from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (
@@ -84,6 +86,7 @@ logger = logging.getLogger(__name__)
 #: RoMA's named settings (and `MAACConfig`'s) in `roma_settings.py`: one table with each
 #: default, check and doc.
 _TRAINING_NAMES = frozenset(s.name for s in TRAINING_SETTINGS)
+_DYNAMIC_AGENTS_NAMES = frozenset(s.name for s in DYNAMIC_AGENTS_SETTINGS)
 #: Probe envs of this process, by (creator, env config); the oldest goes first.
 _PROBE_ENVS: dict = {}
 _MAX_PROBE_ENVS = 8
@@ -190,9 +193,7 @@ class RoMAConfig(AlgorithmConfig):
         own = {name: value for name, value in locals().items() if name in _TRAINING_NAMES}
         _check_rllib_names("training", kwargs, AlgorithmConfig.training, _TRAINING_NAMES)
         super().training(**kwargs)
-        for name, value in own.items():
-            if value is not NotProvided:
-                setattr(self, name, value)
+        set_provided(self, own)
         return self
 
     training.__doc__ = docstring(
@@ -218,14 +219,8 @@ class RoMAConfig(AlgorithmConfig):
         if agent_schedule not in (NotProvided, None) and self._agent_schedule_from_env_config \
                 and self.agent_schedule:
             raise _schedule_given_twice()
-        for name, value in dict(
-                few_shot_episodes=few_shot_episodes, adaptation_mode=adaptation_mode,
-                new_agent_init=new_agent_init, init_search_episodes=init_search_episodes,
-                few_shot_lr=few_shot_lr, few_shot_actor_loss=few_shot_actor_loss,
-                remove_module_after_episodes=remove_module_after_episodes,
-                agent_schedule=agent_schedule).items():
-            if value is not NotProvided:
-                setattr(self, name, value)
+        set_provided(self, {name: value for name, value in locals().items()
+                            if name in _DYNAMIC_AGENTS_NAMES})
         if agent_schedule is not NotProvided:
             self._agent_schedule_from_env_config = False
         return self
@@ -390,14 +385,7 @@ class RoMAConfig(AlgorithmConfig):
     def validate(self) -> None:
         """Checks, changes nothing: every setting against its table entry, then what
         settings and the env must agree on (one probe env)."""
-        check_settings(self, self.SETTINGS)
-        if isinstance(self.train_batch_size_per_learner, bool) or not isinstance(
-                self.train_batch_size_per_learner, int) or self.train_batch_size_per_learner < 1:
-            raise ValueError(f"train_batch_size_per_learner={self.train_batch_size_per_learner!r}"
-                             " is not allowed; it must be an int >= 1")
-        if isinstance(self.gamma, bool) or not isinstance(self.gamma, int | float) \
-                or not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma={self.gamma!r} is not allowed; it must be in [0.0, 1.0]")
+        check_settings(self, (*self.SETTINGS, *RLLIB_CHECKS))
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from numbers import Real
 from typing import Any
 
+from ray.rllib.algorithms.algorithm_config import NotProvided
+
 #: Who adds a joining agent's start (`RoMAConfig.dynamic_agents`, ``adaptation_mode``).
 ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 #: How a new agent's embeddings and selectors start. "search" (default), "all_mean" and
@@ -33,6 +35,10 @@ class Check:
 
     allowed: str
     test: Callable[[Any], bool]
+
+    def error(self, name: str, value) -> str | None:
+        """The one error message for ``name=value``, or None if it is allowed."""
+        return None if self.test(value) else f"{name}={value!r} is not allowed; {self.allowed}"
 
 
 def _is_int(v) -> bool:
@@ -85,10 +91,7 @@ class Setting:
     model: bool = False
 
     def error(self, value) -> str | None:
-        """The one error message for ``value``, or None if it is allowed."""
-        if self.check.test(value):
-            return None
-        return f"{self.name}={value!r} is not allowed; {self.check.allowed}"
+        return self.check.error(self.name, value)
 
 
 S = Setting
@@ -177,24 +180,37 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
 del S
 
 
-def defaults(settings: Sequence[Setting]) -> dict[str, Any]:
-    return {s.name: s.default for s in settings}
+#: RLlib's own settings that RoMA checks too (they are not RoMA's to document).
+RLLIB_CHECKS: tuple[tuple[str, Check], ...] = (
+    ("train_batch_size_per_learner", int_at_least(1)),
+    ("gamma", number_in(0.0, 1.0)),
+)
 
 
-def check_settings(config, settings: Sequence[Setting]) -> None:
+def check_settings(config, settings: Sequence[Setting | tuple[str, Check]]) -> None:
     """One ``ValueError`` for the first setting of ``config`` that is not allowed."""
     for setting in settings:
-        message = setting.error(getattr(config, setting.name))
+        name, check = (setting.name, setting.check) if isinstance(setting, Setting) \
+            else setting
+        message = check.error(name, getattr(config, name))
         if message is not None:
             raise ValueError(message)
 
 
-def docstring(summary: str, settings: Sequence[Setting], more: str = "") -> str:
+def set_provided(config, values: dict[str, Any]) -> None:
+    """A builder method's keywords onto ``config``: those the caller gave (RLlib's
+    ``NotProvided`` marks the others)."""
+    for name, value in values.items():
+        if value is not NotProvided:
+            setattr(config, name, value)
+
+
+def docstring(summary: str, settings: Sequence[Setting]) -> str:
     """A builder method's docstring: ``summary``, then one Args line per setting."""
     lines = [summary, "", "Args:"]
     lines += [f"    {s.name}: {s.doc}. Default {s.default!r}; {s.check.allowed}."
               for s in settings]
-    return "\n".join(lines + ([" ", more] if more else []))
+    return "\n".join(lines)
 
 
 def _short(allowed: str) -> str:
