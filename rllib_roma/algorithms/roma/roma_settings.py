@@ -26,7 +26,8 @@ NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 FEW_SHOT_ACTOR_LOSSES = ("own", "all")
 #: Whose reward an agent's critic learns: its own, its team's sum, or everyone's.
 REWARD_MODES = ("own", "team", "global")
-TOKEN_ENCODER_DTYPES = ("float32", "bfloat16")
+#: The token encoders' compute dtype; "auto": bfloat16 where the hardware has it natively.
+TOKEN_ENCODER_DTYPES = ("auto", "float32", "bfloat16")
 
 
 @dataclass(frozen=True)
@@ -114,9 +115,10 @@ TRAINING_SETTINGS: tuple[Setting, ...] = (
       "ablation)", model=True),
     S("ensemble_heads", True, BOOL, "ensemble heads (False: the No Ensemble Heads "
       "ablation)", model=True),
-    S("token_encoder_dtype", "float32", one_of(TOKEN_ENCODER_DTYPES),
-      "the token encoders under bfloat16 autocast: faster on CPUs with AVX512-BF16/AMX and "
-      "on GPUs; a numerics deviation, off by default", model=True),
+    S("token_encoder_dtype", "auto", one_of(TOKEN_ENCODER_DTYPES),
+      "the token encoders' compute dtype: \"auto\" = bfloat16 autocast where the CPU "
+      "(OS flags avx512_bf16 / amx_bf16 / Arm bf16) or GPU has native bfloat16, float32 "
+      "elsewhere (printed once per process)", model=True),
     S("replay_capacity", 1_000_000, int_at_least(1), "joint replay rows (paper: 1e6)"),
     S("env_steps_per_cycle", 100, int_at_least(1), "env steps sampled per training "
       "iteration (paper: 100)"),

@@ -74,9 +74,9 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
         common = dict(token_dim=c["token_dim"], num_actions=c["num_actions"],
                       hidden=c["hidden_dim"], embed_dim=embed, heads=c["num_heads"],
                       num_blocks=blocks, block_hidden=c["block_hidden_dim"])
-        low = c.get("token_encoder_dtype", "float32") == "bfloat16"
+        precision = c.get("token_encoder_dtype", "float32")      # absent before v0.5
         shared_features = not c.get("per_agent_encoders", False)
-        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], low_precision=low,
+        self.policy = PolicyNet(feature_dim=c["policy_feature_dim"], precision=precision,
                                 own_features=shared_features, **common)
         if not c["ensemble_heads"]:
             del self.policy.blocks
@@ -84,7 +84,7 @@ class RoMASharedModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
             self.critic_encoder = TokenEncoder(c["token_dim"], c["hidden_dim"], embed,
                                                c["hidden_dim"], c["num_heads"],
                                                extra_dim=c["num_actions"],
-                                               low_precision=low,
+                                               precision=precision,
                                                own_features=shared_features)
             twin = {k: v for k, v in common.items() if k != "token_dim"}
             self.critics = nn.ModuleList(

@@ -43,6 +43,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from rllib_roma.algorithms.roma.torch.precision import uses_bfloat16
+
 
 def mlp(sizes: list[int], last_activation: bool = False,
         activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
@@ -120,13 +122,14 @@ class TokenEncoder(TokenFeatures):
     """
 
     def __init__(self, token_dim: int, hidden: int, embed_dim: int, out_dim: int, heads: int,
-                 extra_dim: int = 0, low_precision: bool = False, own_features: bool = True):
+                 extra_dim: int = 0, precision: str = "float32", own_features: bool = True):
         super().__init__(token_dim, hidden, embed_dim, extra_dim)
         if not own_features:
             del self.token_mlp, self.merge
-        # bfloat16 autocast for this encoder's ops (``token_encoder_dtype="bfloat16"``):
-        # it does most of an update's work, memory-bound over N·T tokens; off by default.
-        self.low_precision = low_precision
+        # bfloat16 autocast for this encoder's ops (``token_encoder_dtype``: "auto",
+        # "bfloat16" or "float32", `precision.py`): it does most of an update's work,
+        # memory-bound over N·T tokens.
+        self.precision = precision
         self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
         self.out = mlp([hidden, out_dim], last_activation=True)
 
@@ -135,7 +138,7 @@ class TokenEncoder(TokenFeatures):
         columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
         or None, features: a callable like `TokenFeatures.forward` (default: this
         encoder's own) → (N, out_dim)."""
-        if self.low_precision:
+        if uses_bfloat16(self.precision, tokens.device.type):
             with torch.autocast(tokens.device.type, dtype=torch.bfloat16):
                 return self._encode(tokens, mask, token_embeddings, self_index, extra,
                                     features).float()
@@ -232,10 +235,10 @@ def mix_values(block_values, block_weights):
 
 class PolicyNet(nn.Module):
     def __init__(self, token_dim, num_actions, hidden, embed_dim, feature_dim, heads,
-                 num_blocks, block_hidden, low_precision=False, own_features=True):
+                 num_blocks, block_hidden, precision="float32", own_features=True):
         super().__init__()
         self.encoder = TokenEncoder(token_dim, hidden, embed_dim, feature_dim, heads,
-                                    low_precision=low_precision, own_features=own_features)
+                                    precision=precision, own_features=own_features)
         self.blocks = CandidateBlocks(num_blocks, feature_dim, block_hidden, num_actions)
 
     def forward(self, tokens, mask, token_embeddings, self_index, block_weights):
