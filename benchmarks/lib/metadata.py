@@ -41,7 +41,19 @@ def machine() -> dict:
         "cpu_count": os.cpu_count(),
         "processor": platform.processor() or _cpu_model(),
         "cpu_model": _cpu_model(),
+        **_bf16(),
     }
+
+
+def _bf16() -> dict:
+    """What ``token_encoder_dtype="auto"`` means on this CPU, and why (absent before v0.6:
+    a baseline checkout)."""
+    try:
+        from rllib_roma.core.cpu_features import native_bf16_support
+    except ImportError:
+        return {}
+    support = native_bf16_support()
+    return {"token_encoder_dtype_auto": support.auto_dtype, "bf16_reason": support.reason}
 
 
 def git_info(repo: Path = REPO) -> dict:
