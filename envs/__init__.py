@@ -5,6 +5,7 @@ Installed as ``rllib_roma.envs`` (source folder ``envs/``): import it under that
 
 from .base import NUM_ACTIONS, TeamParticleEnv
 from .finding_home import FindingHomeEnv
+from .finding_home_batch import FindingHomeBatch
 from .mpe2_tokens import EntityTokenWrapper
 from .predator_prey import PredatorPreyEnv
 from .registry import (
@@ -23,6 +24,7 @@ __all__ = [
     "MPE2_SCENARIOS",
     "NUM_ACTIONS",
     "EntityTokenWrapper",
+    "FindingHomeBatch",
     "FindingHomeEnv",
     "PredatorPreyEnv",
     "RLlibParallelEnv",

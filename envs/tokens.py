@@ -99,3 +99,37 @@ def build_tokens(layout: TokenLayout, slots: np.ndarray, pos: np.ndarray, vel: n
     mask[slots] = 1.0
     mask[S:] = 1.0
     return tokens, mask
+
+
+def build_tokens_batch(layout: TokenLayout, slots: np.ndarray, pos: np.ndarray,
+                       vel: np.ndarray, landmark_pos: np.ndarray, landmark_static: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """`build_tokens` for E envs with the same present slots at once (`FindingHomeBatch`);
+    the same operations element by element, so each env's tokens are the very same.
+
+    Args:
+        slots: (n,) slot index of each present agent (the same in every env).
+        pos, vel: (E, n, 2); landmark_pos: (E, L, 2).
+
+    Returns:
+        tokens (E, n, T, F) float32 and the shared mask (T,) float32.
+    """
+    E, n = pos.shape[:2]
+    S, T, F = layout.num_agent_slots, layout.num_tokens, layout.token_dim
+    tokens = np.zeros((E, n, T, F), np.float32)
+    rel_pos = pos[:, None, :, :] - pos[:, :, None, :]    # [env, observer, other, xy]
+    rel_vel = vel[:, None, :, :] - vel[:, :, None, :]
+    idx = np.arange(n)
+    rel_pos[:, idx, idx] = pos                            # own token: absolute state
+    rel_vel[:, idx, idx] = vel
+    tokens[:, :, slots, 0:2] = rel_pos
+    tokens[:, :, slots, 2:4] = rel_vel
+    tokens[:, idx, slots[idx], 4] = 1.0                   # is_self
+    tokens[:, :, slots, 5] = 1.0                          # kind = agent
+    tokens[:, :, S:, :] = landmark_static[None, None]
+    tokens[:, :, S:, 0:2] = landmark_pos[:, None, :, :] - pos[:, :, None, :]
+    tokens[:, :, S:, 2:4] = -vel[:, :, None, :]
+    mask = np.zeros(T, np.float32)
+    mask[slots] = 1.0
+    mask[S:] = 1.0
+    return tokens, mask

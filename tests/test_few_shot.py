@@ -7,7 +7,8 @@ models and the paper's sizes are measured by `benchmarks/studies/few_shot.py`)."
 import numpy as np
 import pytest
 import torch
-from rllib_roma.envs.policies import scripted_actions
+from rllib_roma.envs import FindingHomeEnv
+from rllib_roma.envs.base import _DIRECTIONS
 from roma_helpers import CLONABLE, TINY, clone_scripted_policy, local_learner
 
 import rllib_roma.evaluation as evaluation
@@ -20,70 +21,65 @@ FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 # ---------------------------------------------------------------------------- the score
 class ScriptedModule:
     """Stands in for a trained module: every agent it is asked about plays the scripted
-    policy, except ``random_agents``, which act uniformly at random, drawn exactly as
-    `play_episodes` draws for its "random" controller (one generator per episode, seeded
-    ``seed + episode``, agents in acting order). `play_episodes` steps its ``episodes``
-    envs side by side and asks for every running env's rows at once, in env order."""
+    Finding Home policy, read off its own tokens as a module would (its absolute state, its
+    home's relative position), except ``random_agents``, which act uniformly at random,
+    drawn exactly as `play_episodes` draws for its "random" controller (one generator per
+    episode, seeded ``seed + episode``, agents in slot order). Only the newcomer score's
+    "module" run asks it about the newcomers, so a random agent's row k is episode k."""
 
-    def __init__(self, envs, episodes, random_agents=(), seed=10_000):
-        self.envs, self.episodes = envs, episodes
-        self.random_agents, self.seed, self.rngs = set(random_agents), seed, {}
+    def __init__(self, random_agents=(), seed=10_000):
+        self.random_agents, self.seed, self.rngs = list(random_agents), seed, {}
+        self.layout = FindingHomeEnv().layout
 
     def __contains__(self, agent_id):
         return True
 
+    def _scripted(self, agent_id, tokens):
+        S, f = self.layout.num_agent_slots, self.layout.fields
+        own = tokens[np.arange(len(tokens)), tokens[:, :S, 4].argmax(axis=1)]
+        v = own[:, f["vel"]].astype(np.float64)[:, None]                   # (B, 1, 2)
+        colour = self.layout.colours.index(agent_id.split("_")[0])
+        home = tokens[:, S:][tokens[:, S:, f["colour"].start + colour] == 1.0]
+        rel = home[:, f["pos"]].astype(np.float64)[:, None]                # home - p
+        dt, damping, accel = 0.1, 0.25, 5.0                                # mpe2's, FH's
+        v1 = v * (1 - damping) + _DIRECTIONS[None] * accel * dt
+        return np.linalg.norm(v * dt + v1 * dt - rel, axis=-1).argmin(axis=1)
+
     def forward_inference(self, batch):
-        actions = {a: [] for a in batch}
-        for episode, env in enumerate(self.envs[-self.episodes:]):   # this call's envs
-            if not env.agents:
-                continue
-            rng = self.rngs.setdefault(id(env), np.random.default_rng(self.seed + episode))
-            scripted = scripted_actions(env)
-            for a in [a for a in env.agents if a in env._in_physics and a in batch]:
-                actions[a].append(int(rng.integers(5)) if a in self.random_agents
-                                  else scripted[a])
-        for a, rows in actions.items():
-            assert len(rows) == len(batch[a]["obs"]["tokens"]), "rows out of env order"
-        return {a: {"actions": torch.tensor(rows)} for a, rows in actions.items()}
+        out = {a: self._scripted(a, b["obs"]["tokens"].numpy()) for a, b in batch.items()}
+        rows = max((len(out[a]) for a in self.random_agents if a in out), default=0)
+        for k in range(rows):
+            rng = self.rngs.setdefault(k, np.random.default_rng(self.seed + k))
+            for a in self.random_agents:
+                if a in out:
+                    out[a][k] = int(rng.integers(5))
+        return {a: {"actions": torch.tensor(x)} for a, x in out.items()}
 
 
-@pytest.fixture
-def recorded_envs(monkeypatch):
-    """`play_episodes` builds its own env; record it so the stand-in module can see it."""
-    envs, make = [], evaluation.make_env
-
-    def recording_make_env(name, **cfg):
-        envs.append(make(name, **cfg))
-        return envs[-1]
-
-    monkeypatch.setattr(evaluation, "make_env", recording_make_env)
-    return envs
-
-
-def test_newcomer_score_is_one_for_scripted_newcomers(recorded_envs):
+def test_newcomer_score_is_one_for_scripted_newcomers():
     env_config = {"num_green": 2, "num_red": 2}
-    out = evaluation.newcomer_score(ScriptedModule(recorded_envs, 10), "finding_home",
+    out = evaluation.newcomer_score(ScriptedModule(), "finding_home",
                                     env_config, ["green_1", "red_1"], episodes=10)
     assert out["returns"]["module"] == pytest.approx(out["returns"]["scripted"])
     assert out["score"] == pytest.approx(1.0)
     assert out["returns"]["random"] < out["returns"]["scripted"] - 5
 
 
-def test_newcomer_score_is_zero_for_random_newcomers(recorded_envs):
+def test_newcomer_score_is_zero_for_random_newcomers():
     env_config = {"num_green": 2, "num_red": 2}
-    module = ScriptedModule(recorded_envs, 40, random_agents=["green_1", "red_1"])
+    module = ScriptedModule(random_agents=["green_1", "red_1"])
     out = evaluation.newcomer_score(module, "finding_home", env_config, ["green_1", "red_1"],
                                     episodes=40)
     assert out["returns"]["module"] == pytest.approx(out["returns"]["random"])
     assert out["score"] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_newcomer_score_rejects_agents_that_are_not_present(recorded_envs):
+def test_newcomer_score_rejects_agents_that_are_not_present():
     with pytest.raises(ValueError, match=r"newcomers \['green_5'\].*not present"):
-        evaluation.newcomer_score(ScriptedModule(recorded_envs, 1), "finding_home",
+        evaluation.newcomer_score(ScriptedModule(), "finding_home",
                                   {"num_green": 2, "num_red": 2}, ["green_5"], episodes=1)
     with pytest.raises(ValueError, match="non-empty"):
-        evaluation.newcomer_score(ScriptedModule(recorded_envs, 1), "finding_home",
+        evaluation.newcomer_score(ScriptedModule(), "finding_home",
                                   {"num_green": 2, "num_red": 2}, [], episodes=1)
 
 
