@@ -144,6 +144,23 @@ def test_bad_shared_config_values_in_every_algorithm(algo, training, needle):
     assert needle in str(err.value)
 
 
+@pytest.mark.parametrize("algo", ALGORITHMS)
+@pytest.mark.parametrize("framework,needle", [
+    ({"torch_compile_learner": True, "torch_compile_learner_dynamo_backend": "inductor"},
+     "torch_compile_learner=True is not allowed; RoMA's update calls its shared networks "
+     "directly, not through forward_train"),
+    ({"torch_compile_worker": True}, "torch_compile_worker=True is not allowed; RLlib 2.60's "
+     "env runners (new API stack) never read"),
+])
+def test_compile_options_are_refused_not_ignored(algo, framework, needle):
+    """An accepted setting is honoured: RLlib's compile options would silently do nothing
+    for RoMA's update (and nothing at all on 2.60's env runners), so validate() says so."""
+    with pytest.raises(ValueError) as err:
+        _config(algo).framework(**framework).validate()
+    assert needle in str(err.value)
+    _config(algo).framework(torch_compile_learner=False).validate()     # the default
+
+
 @pytest.mark.parametrize("algo,training,dynamic,needle", [
     ("MATD3Attention", {"use_id_embedding": True}, {}, "use_id_embedding=True is not allowed "
      "for MATD3Attention"),

@@ -182,10 +182,26 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
 del S
 
 
+#: RLlib's compile options, refused rather than accepted and ignored. RLlib compiles an
+#: RLModule's ``forward_train`` (`TorchLearner.build`, ray 2.60), which RoMA's losses never
+#: call, or the whole update, whose ``torch.autograd.grad`` calls break dynamo's graph.
+#: Compiling the networks themselves does not pay on CPU (`benchmarks/compile_parts.py`).
+NOT_COMPILED_LEARNER = Check(
+    "RoMA's update calls its shared networks directly, not through forward_train, so "
+    "RLlib's compile would compile nothing; and compiling those networks with inductor ran "
+    "forward + backward at 0.4-0.7x eager's speed on CPU at 2g2r and 8g8r "
+    "(benchmarks/results/compile_parts.json). Set torch_compile_learner=False",
+    lambda v: v is False)
+NOT_COMPILED_WORKER = Check(
+    "RLlib 2.60's env runners (new API stack) never read torch_compile_worker, so it "
+    "would have no effect. Set torch_compile_worker=False", lambda v: v is False)
+
 #: RLlib's own settings that RoMA checks too (they are not RoMA's to document).
 RLLIB_CHECKS: tuple[tuple[str, Check], ...] = (
     ("train_batch_size_per_learner", int_at_least(1)),
     ("gamma", number_in(0.0, 1.0)),
+    ("torch_compile_learner", NOT_COMPILED_LEARNER),
+    ("torch_compile_worker", NOT_COMPILED_WORKER),
 )
 
 

@@ -138,11 +138,19 @@ class TokenEncoder(TokenFeatures):
         columns for every observer — or (N, T, d_e) or None, self_index (N,), extra (N, E)
         or None, features: a callable like `TokenFeatures.forward` (default: this
         encoder's own) → (N, out_dim)."""
-        if uses_bfloat16(self.precision, tokens.device.type):
+        if self._bfloat16_on(tokens.device.type):
             with torch.autocast(tokens.device.type, dtype=torch.bfloat16):
                 return self._encode(tokens, mask, token_embeddings, self_index, extra,
                                     features).float()
         return self._encode(tokens, mask, token_embeddings, self_index, extra, features)
+
+    def _bfloat16_on(self, device_type: str) -> bool:
+        # Cached on the module: a plain dict lookup that torch.compile traces (it breaks
+        # its graph on `uses_bfloat16`'s functools cache).
+        cache = self.__dict__.setdefault("_bfloat16_by_device", {})
+        if device_type not in cache:
+            cache[device_type] = uses_bfloat16(self.precision, device_type)
+        return cache[device_type]
 
     def _encode(self, tokens, mask, token_embeddings, self_index, extra, features):
         h = (features or super().forward)(tokens, token_embeddings, extra)
