@@ -77,6 +77,9 @@ def raw_env(n, steps, repeats):
 def runner_sampling(config, steps, repeats):
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
+    # A RoMAConfig names its per-agent policies only when built (`with_agent_policies`,
+    # absent before 0.5: those configs were multi-agent already).
+    config = getattr(config, "with_agent_policies", lambda: config)()
     config.validate()
     runner = MultiAgentEnvRunner(config=config)
     runner.sample(num_timesteps=100)
@@ -117,9 +120,10 @@ def roma_config(n, num_envs, num_env_runners=None, token_encoder_dtype=None):
     return cfg.env_runners(num_envs_per_env_runner=num_envs).debugging(seed=0)
 
 
-def learner_costs(algo, repeats):
+def learner_costs(algo, repeats, reference=True):
     """ms per ``learner_group.update`` and per plain-torch reference update, critic-only
-    and with the actor, on the same batch."""
+    and with the actor, on the same batch (``reference=False``: the update only, for
+    checkouts older than the learner methods the reference calls)."""
     import torch
     from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 
@@ -161,6 +165,8 @@ def learner_costs(algo, repeats):
             lrn.update_targets(cfg.tau)
         return actor, (time.perf_counter() - t) * 1e3
 
+    if not reference:
+        return timed(("update", rllib_update), repeats=repeats)
     from torch.utils.flop_counter import FlopCounterMode
 
     with FlopCounterMode(display=False) as flops:
@@ -170,7 +176,14 @@ def learner_costs(algo, repeats):
                                            c["tab"])
         torch.autograd.grad(loss, params, allow_unused=True)
     out = {"update_gflop": flops.get_total_flops() / 1e9}
-    for name, fn in (("update", rllib_update), ("reference", reference_update)):
+    return {**out, **timed(("update", rllib_update), ("reference", reference_update),
+                           repeats=repeats)}
+
+
+def timed(*named_updates, repeats):
+    """{name_critic_ms, name_actor_ms}: medians of ``repeats`` updates of each kind."""
+    out = {}
+    for name, fn in named_updates:
         fn()                                             # warm-up
         times = {True: [], False: []}
         while min(len(v) for v in times.values()) < repeats:
@@ -210,11 +223,12 @@ def measure(n, args):
             if runners is None:
                 # The runner idles while timing (absent before v0.5: baseline runs).
                 getattr(algo, "finish_in_flight_sampling", lambda: None)()
-                out.update(learner_costs(algo, args.repeats))
+                out.update(learner_costs(algo, args.repeats, not args.no_reference))
             out[key] = full_training(algo, args.repeats)
         finally:
             algo.stop()
-    out["rllib_overhead"] = out["update_actor_ms"] / out["reference_actor_ms"]
+    if "reference_actor_ms" in out:
+        out["rllib_overhead"] = out["update_actor_ms"] / out["reference_actor_ms"]
     print(f"{n}g{n}r: " + ", ".join(f"{k} {v:.4g}" for k, v in out.items()), flush=True)
     return out
 
@@ -270,8 +284,12 @@ def main(argv=None):
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads in the driver (learner); a README user gets torch's "
                         "default, one per core")
-    p.add_argument("--token-encoder-dtype", choices=["float32", "bfloat16"],
+    p.add_argument("--token-encoder-dtype", choices=["auto", "float32", "bfloat16"],
                    help="RoMAConfig.training(token_encoder_dtype=...) (default: its default)")
+    p.add_argument("--no-reference", action="store_true",
+                   help="skip the plain-torch floor and the FLOP count (they call the "
+                        "learner's `_critic_pass` / `_actor_loss` of 0.5+: for a baseline of "
+                        "an older checkout)")
     p.add_argument("--plot-only", action="store_true", help="redraw the PNG from --out")
     p.add_argument("--baseline", help="another run's JSON to draw beside (before/after)")
     args = p.parse_args(argv)

@@ -185,12 +185,15 @@ del S
 #: RLlib's compile options, refused rather than accepted and ignored. RLlib compiles an
 #: RLModule's ``forward_train`` (`TorchLearner.build`, ray 2.60), which RoMA's losses never
 #: call, or the whole update, whose ``torch.autograd.grad`` calls break dynamo's graph.
-#: Compiling the networks themselves does not pay on CPU (`benchmarks/compile_parts.py`).
+#: Compiling the networks themselves does not pay on CPU (`benchmarks/compile_parts.py`,
+#: `benchmarks/studies/compile_targets.py`).
 NOT_COMPILED_LEARNER = Check(
     "RoMA's update calls its shared networks directly, not through forward_train, so "
     "RLlib's compile would compile nothing; and compiling those networks with inductor ran "
-    "forward + backward at 0.4-0.7x eager's speed on CPU at 2g2r and 8g8r "
-    "(benchmarks/results/compile_parts.json). Set torch_compile_learner=False",
+    "forward + backward at 0.5-0.7x eager's speed on CPU at 2g2r and 8g8r, and whole "
+    "updates with the no-grad target encoders compiled at 0.91-1.12x "
+    "(benchmarks/results/compile_parts.json, compile_targets.json). Set "
+    "torch_compile_learner=False",
     lambda v: v is False)
 NOT_COMPILED_WORKER = Check(
     "RLlib 2.60's env runners (new API stack) never read torch_compile_worker, so it "
