@@ -41,7 +41,11 @@ def test_box_actions_are_deterministic_greedy_and_noisy_exploring(ray_session):
             greedy = module.forward_inference(batch)["green_0"]["actions"]
             explore = module.forward_exploration(batch, t=10**9)["green_0"]["actions"]
         assert greedy.shape == (64, 5) and greedy.dtype == torch.float32
-        assert torch.equal(greedy, greedy[:1].expand_as(greedy))      # deterministic μ
+        # Deterministic μ: 64 copies of one observation give one action. Up to float
+        # rounding: a batched matmul may round rows in different tiles differently (seen
+        # after other tests changed which weights this seeded run trains).
+        row_spread = (greedy - greedy[:1]).abs().max().item()
+        assert row_spread <= 1e-6, row_spread
         assert (explore.abs() <= 1).all() and not torch.equal(explore, greedy)
         spread = (explore - greedy).std().item()                       # ε = 0.05 here
         assert 0.05 < spread < 0.3, spread                             # σ = 0.1, clipped
