@@ -259,7 +259,7 @@ def evaluate(module, env_name: str, env_config: dict, episodes: int = 20, seed: 
 
 
 def newcomer_score(module, env_name: str, env_config: dict, newcomers, episodes: int = 40,
-                   seed: int = 10_000) -> dict:
+                   seed: int = 10_000, references: dict | None = None) -> dict:
     """``(R − R_rand) / (R_scripted − R_rand)`` of the agents ``newcomers``.
 
     Three runs on the same ``episodes`` fixed seeds, played side by side in one pass (one
@@ -270,8 +270,14 @@ def newcomer_score(module, env_name: str, env_config: dict, newcomers, episodes:
     0 = the newcomers help the team as much as random agents, 1 = as much as scripted ones.
 
     The same measure on old agents (``newcomers`` = some agents that did not join) gives
-    the level a join should reach. Returns {"score", "returns": {controller: R},
-    "newcomers", "episodes", "seed"}.
+    the level a join should reach.
+
+    ``references``: {"random": R_rand, "scripted": R_scripted} fixed earlier (e.g. at the
+    join, `benchmarks.lib.evaluation.Measure`), used instead of this call's own random and
+    scripted runs, so that training the newcomers (whose ID embeddings sit on their
+    tokens in every other agent's input) cannot move the score's normalizer. All three
+    runs are still played and returned. Returns {"score", "returns": {controller: R},
+    "references": the R_rand / R_scripted the score used, "newcomers", "episodes", "seed"}.
     """
     newcomers = list(newcomers)
     env = make_env(env_name, **env_config)
@@ -287,7 +293,9 @@ def newcomer_score(module, env_name: str, env_config: dict, newcomers, episodes:
                   for kind in CONTROLLERS])
     returns = {kind: float(np.mean([np.mean(out["team_return"][t]) for t in teams]))
                for kind, out in zip(CONTROLLERS, outs, strict=True)}
-    spread = returns["scripted"] - returns["random"]
-    score = (returns["module"] - returns["random"]) / spread if spread != 0 else float("nan")
-    return {"score": float(score), "returns": returns, "newcomers": newcomers,
-            "episodes": episodes, "seed": seed}
+    ref = {k: float(returns[k] if references is None else references[k])
+           for k in ("random", "scripted")}
+    spread = ref["scripted"] - ref["random"]
+    score = (returns["module"] - ref["random"]) / spread if spread != 0 else float("nan")
+    return {"score": float(score), "returns": returns, "references": ref,
+            "newcomers": newcomers, "episodes": episodes, "seed": seed}

@@ -44,27 +44,59 @@ def team_anchors(size: str, episodes: int, seed: int) -> tuple[float, float]:
     return anchors_on_seeds("finding_home", fh_config(size), episodes, seed)["green"]
 
 
+def reference_key(episodes: int, seed: int) -> str:
+    return f"{episodes}@{seed}"
+
+
 class Measure:
     """Newcomer score and team score of an algorithm's greedy policy at its roster
-    (no newcomers: the team score alone)."""
+    (no newcomers: the team score alone).
 
-    def __init__(self, algo, size: str, newcomers=()):
+    `fix_references` (at the join, before any training) fixes the newcomer score's R_rand
+    and R_scripted for the rest of the run: measured then, with the newcomers' tokens
+    carrying what they carry at the join (their initial ID embedding, before the start
+    search picks a start). Later points score against those, and report the old-agent
+    drift: how far the old agents' return with random newcomers fell below its value at
+    the join, relative to it. ``references``: a resumed run's `references`."""
+
+    def __init__(self, algo, size: str, newcomers=(), references: dict | None = None):
         self.algo, self.size, self.newcomers = algo, size, list(newcomers)
         self.anchors = {}                       # (episodes, seed) -> team anchors
+        self.references = dict(references or {})   # reference_key -> {random, scripted}
+
+    def fix_references(self, *runs: tuple[int, int]) -> dict:
+        """R_rand and R_scripted now, for each (episodes, seed) in ``runs``."""
+        from rllib_roma.evaluation import newcomer_score
+
+        for episodes, seed in runs:
+            ns = newcomer_score(self.algo.learner_group._learner.module, "finding_home",
+                                self._env_config(), self.newcomers, episodes=episodes,
+                                seed=seed)
+            self.references[reference_key(episodes, seed)] = {
+                k: ns["returns"][k] for k in ("random", "scripted")}
+        return self.references
+
+    def _env_config(self) -> dict:
+        return {**fh_config(self.size), "members": self.algo.dynamic_agents.members}
 
     def __call__(self, episodes: int, seed: int) -> dict:
         from rllib_roma.evaluation import newcomer_score, play_episodes
 
         module = self.algo.learner_group._learner.module
-        env_config = {**fh_config(self.size), "members": self.algo.dynamic_agents.members}
+        env_config = self._env_config()
         if (episodes, seed) not in self.anchors:
             self.anchors[episodes, seed] = team_anchors(self.size, episodes, seed)
         lo, hi = self.anchors[episodes, seed]
         if self.newcomers:
+            fixed = self.references.get(reference_key(episodes, seed))
             ns = newcomer_score(module, "finding_home", env_config, self.newcomers,
-                                episodes=episodes, seed=seed)
+                                episodes=episodes, seed=seed, references=fixed)
             team = ns["returns"]["module"]
             out = {"newcomer_score": ns["score"], "newcomer_returns": ns["returns"]}
+            if fixed is not None:
+                out["references"] = ns["references"]
+                out["old_agents_drift"] = old_agents_drift(fixed["random"],
+                                                           ns["returns"]["random"])
             distances = embedding_distances(module, self.newcomers)
             if distances is not None:
                 out["embedding_distances"] = distances
@@ -73,6 +105,13 @@ class Measure:
                                                seed)["team_return"]["green"]))
             out = {}
         return {**out, "team_return": team, "team_score": (team - lo) / (hi - lo)}
+
+
+def old_agents_drift(at_join: float, now: float) -> float:
+    """The relative fall of the old agents' return with random newcomers below its value
+    at the join (0.41: 41 % lower; negative: higher). Their weights may be frozen, but each
+    newcomer's trained ID embedding sits on its token in their inputs."""
+    return float((at_join - now) / abs(at_join)) if at_join != 0 else float("nan")
 
 
 def model_score(module, env: str, episodes: int) -> dict:

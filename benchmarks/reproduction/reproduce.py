@@ -36,7 +36,7 @@ from pathlib import Path
 
 from benchmarks.lib import RESULTS
 from benchmarks.lib.markdown import has_block, replace_block
-from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.metadata import base_metadata, git_info
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 from benchmarks.reproduction.reproduce_report import finish, markdown
 from benchmarks.reproduction.run_checkpoint import INFLIGHT, STOPPED_RC, run_key
@@ -133,6 +133,7 @@ def worker(args):
         out = leave_run(method, args.worker_seed, args.target, args.cap, args)
     else:
         out = join_run(method, args.worker_size, args.worker_seed, args.target, args.cap, args)
+    out["git"] = git_info()                      # the code each run measured
     Path(args.out).write_text(json.dumps(out))
 
 
@@ -148,11 +149,13 @@ class Driver:
         self.common = [str(x) for x in (
             "--eval-every", args.eval_every, "--eval-episodes", args.eval_episodes,
             "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
+            "--hold-episodes", args.hold_episodes,
             "--leave-min-episodes", args.leave_min_episodes,
             "--checkpoint-minutes", args.checkpoint_minutes,
             "--pp-stages", *args.pp_stages)]
         self.settings = {k: getattr(args, k) for k in (
-            "eval_every", "eval_episodes", "confirm_episodes", "num_envs", "roma_cap",
+            "eval_every", "eval_episodes", "confirm_episodes", "hold_episodes", "num_envs",
+            "roma_cap",
             "min_cap", "leave_min_episodes", "pp_stages")}
         old = self.doc.get("settings")
         if old and {k: old.get(k) for k in ("eval_every", "eval_episodes",
@@ -331,6 +334,9 @@ def main(argv=None):
     p.add_argument("--confirm-episodes", type=int, default=200,
                    help="episodes (other fixed seeds) that confirm a crossing; also the "
                         "final measure and the old-agent level")
+    p.add_argument("--hold-episodes", type=int, default=200,
+                   help="a join run trains on this long after its confirmed crossing; the "
+                        "target counts as reached only if the final measure then holds it")
     p.add_argument("--roma-cap", type=int, default=3000,
                    help="cap of RoMA's own methods (their figure is a lower bound there)")
     p.add_argument("--min-cap", type=int, default=2000,

@@ -113,7 +113,20 @@ def method_summary(runs: dict) -> dict:
         "final_team_score": median_range([r["final"]["team_score"] for r in runs.values()]),
         "same_as": sorted({r["same_as"] for r in runs.values() if r.get("same_as")}),
         "old_agents_drift": {s: old_agents_drift(r) for s, r in runs.items()},
+        # Confirmed crossings whose final measure fell below the target: counted as capped.
+        "crossed_not_held": {s: r["crossed_at"] for s, r in runs.items()
+                             if r.get("crossed_at") is not None and not r.get("held", True)},
     }
+
+
+def not_held_note(methods: dict) -> str | None:
+    """One line naming the runs that crossed the target and did not hold it, or None."""
+    hits = [f"{LABELS.get(m, m)} seed {s} (crossed at {e})" for m, row in methods.items()
+            for s, e in sorted(row.get("crossed_not_held", {}).items())]
+    if not hits:
+        return None
+    return ("Crossed the target (confirmed) and fell below it by the run's final measure, "
+            "so counted as not reached (capped): " + ", ".join(hits) + ".")
 
 
 def stopped_note(entry: dict, size: str) -> str | None:
@@ -599,7 +612,8 @@ def markdown(doc: dict) -> str:
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
                         f"{_fmt_ratio(r) if r else '—'} |")
-                for note in (drift_note(t["methods"]), stopped_note(entry, size)):
+                for note in (drift_note(t["methods"]), not_held_note(t["methods"]),
+                             stopped_note(entry, size)):
                     if note:
                         lines += ["", note]
         elif entry["spec"]["kind"] == "pp":

@@ -7,9 +7,16 @@ run** (Fig. 4b) removes red_1 from the 2g2r model, or trains a fresh 2g1r model.
 Every run, every ``eval_every`` episodes, plays ``eval_episodes`` greedy episodes on fixed
 seeds (`EVAL_SEED` …) and records the newcomer score and the team score. When a point
 reaches the target it is confirmed by ``confirm_episodes`` more episodes on other fixed
-seeds (`CONFIRM_SEED` …) at the same weights; the first confirmed point is the run's
-"episodes to target", and the run stops there (or at ``min_episodes``, whichever is later),
-or at its cap. The confirming measure is also the run's final figure.
+seeds (`CONFIRM_SEED` …) at the same weights: the run's first confirmed crossing. The run
+goes on for ``hold_episodes`` more (and at least to ``min_episodes``), or to its cap, and
+measures its final figure on the confirming seeds. It **reaches** the target only if that
+final figure is also at the target (the crossing holds): then its "episodes to target" is
+the crossing; a crossing that does not hold counts as capped (``crossed_at`` keeps it).
+
+A join run from a pretrained model fixes the newcomer score's references (R_rand,
+R_scripted) at the join, before any training (`Measure.fix_references`), and every point
+reports the old agents' drift against them. Scratch keeps per-point references: its old
+agents are trained by the run itself, there is no join state to fix them to.
 """
 
 from __future__ import annotations
@@ -78,9 +85,10 @@ def newcomers_of(algo) -> list[str]:
 
 def run_to_target(algo, measure, key: str, target: float, cap: int, args, label: str,
                   min_episodes: int = 0, checkpoint: RunCheckpoint | None = None,
-                  loop: dict | None = None) -> dict:
-    """Trains, evaluating every ``eval_every`` episodes, until a confirmed point reaches
-    ``target`` (and ``min_episodes`` are done) or ``cap``. ``loop``: the state of a stopped
+                  loop: dict | None = None, hold_episodes: int = 0) -> dict:
+    """Trains, evaluating every ``eval_every`` episodes, until ``hold_episodes`` after a
+    confirmed point reached ``target`` (and ``min_episodes`` are done) or ``cap``; the
+    target counts as reached only if the final measure holds it. ``loop``: the state of a stopped
     run to continue (`run_checkpoint.py`; or only the caller's own keys, kept with it),
     saved with the algorithm on SIGTERM and every ``--checkpoint-minutes``."""
     loop = {"start": algo.dynamic_agents.episodes, "curve": [], "reached": None,
@@ -107,7 +115,9 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
                   + (f" confirmed {point['confirm'][key]:.3f}" if "confirm" in point else ""),
                   flush=True)
             loop["next_eval"] += args.eval_every
-            if (loop["reached"] is not None and done >= min_episodes) or done >= cap:
+            if (loop["reached"] is not None
+                    and done >= max(min_episodes, loop["reached"] + hold_episodes)) \
+                    or done >= cap:
                 break
         if checkpoint is not None and checkpoint.due():
             loop["seconds"] = time.perf_counter() - t0
@@ -118,9 +128,12 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
         algo.train()
         loop["train_seconds"] += time.perf_counter() - t
     final = measure(args.confirm_episodes, CONFIRM_SEED)
-    reached, at_target = loop["reached"], loop["at_target"]
+    crossed = loop["reached"]
+    held = crossed is not None and final[key] >= target
+    reached, at_target = (crossed, loop["at_target"]) if held else (None, None)
     return {"curve": curve, "target": target, "key": key, "cap": cap,
             "episodes_to_target": reached, "capped": reached is None,
+            "crossed_at": crossed, "held": held, "hold_episodes": hold_episodes,
             "train_seconds_to_target": at_target["train_seconds"] if reached is not None
             else None,
             "seconds_to_target": at_target["seconds"] if reached is not None else None,
@@ -165,11 +178,16 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             algo.add_agents("red", r - FH_2G2R["num_red"])
         loop = {"newcomers": newcomers_of(algo), "frozen_digest_before": before,
                 "pretrained_model": None if model is None else model_file(model, seed)}
+        if model is not None:                    # at the join, before any training
+            loop["references"] = Measure(algo, size, loop["newcomers"]).fix_references(
+                (args.eval_episodes, EVAL_SEED), (args.confirm_episodes, CONFIRM_SEED))
     newcomers = loop["newcomers"]
     try:
-        out = run_to_target(algo, Measure(algo, size, newcomers), "newcomer_score",
-                            target, cap, args, f"{method} {size} seed {seed}",
-                            checkpoint=checkpoint, loop=loop)
+        out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),
+                            "newcomer_score", target, cap, args,
+                            f"{method} {size} seed {seed}", checkpoint=checkpoint, loop=loop,
+                            hold_episodes=args.hold_episodes)
+        out["references"] = loop.get("references")
         out["newcomers"] = newcomers
         if loop.get("pretrained_model"):
             out["pretrained_model"] = loop["pretrained_model"]

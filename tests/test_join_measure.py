@@ -1,0 +1,83 @@
+"""The join measure the method cannot move (issue 30): the newcomer score's references are
+fixed at the join and every point reports the old agents' drift against them; a crossing
+reaches the target only if the run's final measure, ``hold_episodes`` later, holds it."""
+
+from types import SimpleNamespace
+
+import pytest
+from rllib_roma.envs import make_env
+from test_few_shot import ScriptedModule
+from test_run_checkpoint import ARGS, FakeAlgo, rising_measure
+
+from benchmarks.lib.evaluation import EVAL_SEED, Measure, fh_config, reference_key
+from benchmarks.reproduction import reproduce_runs
+
+
+def falling_after(algo, top):
+    """Rises as `rising_measure` (0.5 at episode 50), then falls to 0.1 after ``top``."""
+    rising = rising_measure(algo)
+
+    def measure(episodes, seed):
+        if algo.dynamic_agents.episodes > top:
+            return {"newcomer_score": 0.1, "team_score": 0.1}
+        return rising(episodes, seed)
+    return measure
+
+
+@pytest.mark.parametrize("falls", [False, True])
+def test_a_crossing_counts_only_if_it_holds(falls):
+    algo = FakeAlgo()
+    measure = falling_after(algo, 60) if falls else rising_measure(algo)
+    out = reproduce_runs.run_to_target(algo, measure, "newcomer_score", 0.5, 200, ARGS,
+                                       "test", hold_episodes=40)
+    first = next(p["episodes"] for p in out["curve"] if p["newcomer_score"] >= 0.5)
+    assert out["crossed_at"] == first == 52               # evaluations at 4-episode steps
+    assert out["episodes"] >= first + 40                  # trained on after it
+    assert out["held"] is (not falls)
+    assert out["episodes_to_target"] == (None if falls else first)
+    assert out["capped"] is falls
+
+
+def test_the_references_stay_put_when_the_old_agents_inputs_change():
+    """At the join the references are measured once; later the old agents act worse (here:
+    two of them turn random, as a newcomer's trained embedding could make them). The score
+    keeps the join's references, the drift shows the fall, and a measure without fixed
+    references would have moved its normalizer with it."""
+    size, newcomers = "3g3r", ["green_2", "red_2"]
+    members = make_env("finding_home", **fh_config(size)).members
+    algo = SimpleNamespace(learner_group=SimpleNamespace(_learner=SimpleNamespace(
+        module=ScriptedModule(seed=EVAL_SEED))), dynamic_agents=SimpleNamespace(members=members))
+    measure = Measure(algo, size, newcomers)
+    fixed = measure.fix_references((20, EVAL_SEED))[reference_key(20, EVAL_SEED)]
+
+    at_join = measure(20, EVAL_SEED)
+    assert at_join["references"] == fixed
+    assert at_join["old_agents_drift"] == 0.0            # same weights, same seeds
+    assert at_join["newcomer_score"] == pytest.approx(1.0)  # scripted newcomers
+
+    algo.learner_group._learner.module = ScriptedModule(["green_0", "red_0"], seed=EVAL_SEED)
+    later = measure(20, EVAL_SEED)
+    assert later["references"] == fixed                  # not moved by the old agents
+    assert later["newcomer_returns"]["random"] < fixed["random"]
+    assert later["old_agents_drift"] > 0.05
+    assert later["newcomer_score"] == pytest.approx(
+        (later["newcomer_returns"]["module"] - fixed["random"])
+        / (fixed["scripted"] - fixed["random"]))
+    moving = Measure(algo, size, newcomers)(20, EVAL_SEED)   # today's references, per point
+    assert "references" not in moving and "old_agents_drift" not in moving
+    assert moving["newcomer_returns"]["random"] != fixed["random"]
+
+
+def test_the_report_counts_a_crossing_that_fell_as_capped_and_names_it():
+    from test_reproduce_report import run
+
+    from benchmarks.reproduction import reproduce_report as report
+
+    held = {**run(300), "crossed_at": 300, "held": True}
+    fell = {**run(None), "crossed_at": 250, "held": False}     # as run_to_target writes it
+    summary = report.method_summary({0: held, 1: fell})
+    assert summary["capped"] == {0: False, 1: True}
+    assert summary["crossed_not_held"] == {1: 250}
+    note = report.not_held_note({"few_shot": summary})
+    assert "seed 1 (crossed at 250)" in note and "seed 0" not in note
+    assert report.not_held_note({"few_shot": report.method_summary({0: held})}) is None
