@@ -292,3 +292,62 @@ def test_the_tables_name_the_runs_a_session_stopped():
     assert "MATD3 + Attention (transfer) seed 0 at episode 2100 of its cap 30000" in note
     assert "best newcomer score 0.31" in note and "lower bound set by the session" in note
     assert report.stopped_note(entry, "5g5r") is None
+
+
+def test_fig5_needs_few_shot_at_its_target_on_half_of_the_seeds_at_every_size():
+    fast_where_reached = {"few_shot": {"0": run(None), "1": run(None), "2": run(300)},
+                          "matd3_attention": {s: run(3000, cap=30000) for s in "012"}}
+    table = {"5g5r": join_table("5g5r", {"few_shot": {s: run(300) for s in "012"},
+                                         "matd3_attention": {s: run(1000, cap=30000)
+                                                             for s in "012"}})["5g5r"],
+             "8g8r": join_table("8g8r", fast_where_reached)["8g8r"]}
+    verdict, why = report.verdict_fig5(table)
+    assert verdict == "not_reproduced" and "8g8r (1/3)" in why
+    table["8g8r"] = join_table("8g8r", {**fast_where_reached, "few_shot": {
+        "0": run(None), "1": run(300), "2": run(300)}})["8g8r"]
+    assert report.verdict_fig5(table)[0] == "reproduced"
+
+
+def test_fig4a_upper_bound_median_does_not_show_few_shot_faster():
+    """Few-Shot capped on seed 0 where the baselines reached: the median (2.7x) can fall."""
+    fs = {"0": run(None), "1": run(100)}
+    base = {"0": run(1000, cap=30000), "1": run(500, cap=30000)}
+    t = join_table("3g3r", {"few_shot": fs, "matd3_attention": base, "maac": base})
+    assert t["3g3r"]["ratios"]["matd3_attention/few_shot"]["median_is_upper_bound"]
+    assert report.verdict_fig4a(t, "3g3r")[0] == "not_reproduced"
+    fs["0"] = run(200)
+    t = join_table("3g3r", {"few_shot": fs, "matd3_attention": base, "maac": base})
+    assert report.verdict_fig4a(t, "3g3r")[0] == "partially"
+
+
+def leave(roma_episodes, scratch_episodes, finals=(1.0, 1.0, 1.0)):
+    runs = {"roma": {str(s): {**run(e), "target": 0.9, "final": {
+                "newcomer_score": 0.0, "team_score": f}}
+                     for s, (e, f) in enumerate(zip(roma_episodes, finals, strict=True))},
+            "scratch": {str(s): run(e, cap=3000) for s, e in enumerate(scratch_episodes)}}
+    return join_table("2g1r", runs), runs
+
+
+@pytest.mark.parametrize("roma,finals,verdict", [
+    ((0, 0, 0), (1.0, 1.0, 1.0), "reproduced"),          # at the first evaluation, holds
+    ((0, 0, 0), (1.0, 0.8, 1.0), "partially"),           # seed 1 falls below its target
+    ((0, 50, 0), (1.0, 1.0, 1.0), "partially"),          # faster, not at the first point
+    ((0, None, 0), (1.0, 1.0, 1.0), "not_reproduced"),   # capped on a seed
+])
+def test_fig4b_verdict(roma, finals, verdict):
+    table, runs = leave(roma, (800, 900, 1000), finals)
+    assert report.verdict_fig4b(table, runs)[0] == verdict
+
+
+@pytest.mark.parametrize("recovered,verdict", [
+    ({"policy": 0.95, "value": 0.9}, "reproduced"),
+    ({"policy": 0.8, "value": 0.1}, "partially"),
+    ({"policy": 0.33, "value": 0.0}, "not_reproduced"),
+])
+def test_fig7_verdict_follows_how_often_a_block_tells_the_teams_apart(recovered, verdict):
+    sel = {"match_fraction": {"policy": 0.5, "value": 0.5},
+           "type_recovered_fraction": recovered,
+           "old_agents_separate_fraction": {"policy": 1.0, "value": 1.0},
+           "newcomers": 18, "runs": 6}
+    v, why = report.verdict_fig7(sel)
+    assert v == verdict and "of 18 newcomers" in why

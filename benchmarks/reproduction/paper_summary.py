@@ -50,7 +50,7 @@ def _join(t: dict, first: bool) -> str:
 def _leave(t: dict) -> str:
     roma, scratch = t["methods"]["roma"], t["methods"]["scratch"]
     eps = roma["episodes_to_target"]
-    start = (f"RoMA at its target from the first evaluation on all {len(eps)} seeds"
+    start = (f"RoMA reaches its target at the first evaluation on all {len(eps)} seeds"
              if all(e == 0 for e in eps.values()) else f"RoMA {episodes(roma)} episodes")
     return (f"{start}; from scratch at 2g1r {episodes(scratch)} episodes "
             f"({ratio(t['ratios'].get('scratch/roma'))})")

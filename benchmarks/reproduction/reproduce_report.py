@@ -213,8 +213,10 @@ def verdict_fig4a(table: dict, size: str) -> tuple[str, str]:
     n = len(fs["capped"])
     rs = {m: t["ratios"].get(f"{m}/few_shot") for m in ("matd3_attention", "maac")}
     txt = ", ".join(f"{m} / Few-Shot {_fmt_ratio(r)}" for m, r in rs.items() if r)
+    # As in Fig. 5: an upper-bound median (Few-Shot capped where a baseline reached) does
+    # not show Few-Shot faster.
     if fs_reached < n / 2 or any(r is None or r["median"] is None or r["median"] <= 1
-                                 for r in rs.values()):
+                                 or r["median_is_upper_bound"] for r in rs.values()):
         return "not_reproduced", (f"Few-Shot reached the newcomer target on {fs_reached}/{n}"
                                   f" seeds; {txt} (median episodes to target).")
     if fs_reached == n and all(r["median"] >= 70 and not r["any_lower_bound"]
@@ -253,7 +255,15 @@ def verdict_fig5(table: dict) -> tuple[str, str]:
         f"{s} {_fmt_ratio(r) if r else 'n/a'}" for s, r in zip(sizes, rs, strict=True)) + (
         "; ≤: Few-Shot did not reach the target where MATD3 + Attention did."
         if any(r and r["median_is_upper_bound"] for r in rs) else ".")
-    if any(m is None or m <= 1 for m in med):
+    reached = {s: sum(not c for c in table[s]["methods"]["few_shot"]["capped"].values())
+               for s in sizes}
+    short = [f"{s} ({reached[s]}/{len(table[s]['methods']['few_shot']['capped'])})"
+             for s in sizes
+             if reached[s] < len(table[s]["methods"]["few_shot"]["capped"]) / 2]
+    if short:
+        why += (" Few-Shot reached the target on fewer than half of the seeds at "
+                + ", ".join(short) + ".")
+    if short or any(m is None or m <= 1 for m in med):
         return "not_reproduced", why
     if all(b >= a for a, b in zip(med, med[1:], strict=False)):
         return "reproduced", why
