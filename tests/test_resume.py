@@ -92,13 +92,11 @@ def test_a_resumed_run_goes_on_exactly_as_the_uninterrupted_one(tmp_path):
                          "--iterations", "4")
     for a, b in zip(full[8:], resumed[1:], strict=True):
         assert a["iteration"] == b["iteration"]
-        assert a["critic_loss"] == pytest.approx(b["critic_loss"], abs=1e-6)
+        assert a["critic_loss"] == b["critic_loss"]
     wa, wb = np.load(tmp_path / "full" / "weights.npz"), np.load(
         tmp_path / "resumed" / "weights.npz")
     assert sorted(wa.files) == sorted(wb.files)
-    worst = max(float(np.abs(wa[k].astype(float) - wb[k].astype(float)).max())
-                for k in wa.files)
-    assert worst <= 1e-6
+    assert [k for k in wa.files if not np.array_equal(wa[k], wb[k])] == []     # bitwise
     # And the check can fail: the run moved its weights in those 4 iterations.
     at_8 = run_driver(tmp_path / "at8", "--restore", full[7]["checkpoint"], "--iterations", "0")
     assert at_8[0]["iteration"] == "restored"
