@@ -9,10 +9,10 @@ import pytest
 import torch
 from rllib_roma.envs import FindingHomeEnv
 from rllib_roma.envs.base import _DIRECTIONS
-from roma_helpers import CLONABLE, TINY, clone_scripted_policy, local_learner
+from roma_helpers import CLONABLE, TINY, clone_scripted_policy, local_learner, train_until_learning
 
 import rllib_roma.evaluation as evaluation
-from rllib_roma import RoMAConfig
+from rllib_roma import SHARED_MODULE_ID, RoMAConfig
 from rllib_roma.algorithms.roma.data.joint_replay_buffer import JointReplayBuffer
 
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
@@ -332,3 +332,43 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
     # 0.96 / 1.09 / 0.93; the search chose red_0 in each.
     assert end > start + 0.3, (start, end)
     assert end > 0.6, (start, end)
+
+
+@pytest.mark.parametrize("bound", ["old_agents_range", "none"])
+def test_newcomer_embeddings_stay_in_the_old_agents_range(ray_session, bound):
+    """With the bound, a newcomer's embeddings (online and target) are clamped into the old
+    agents' per-dimension range after every few-shot update, however far they were pushed;
+    without it they stay out. The old agents' parameters stay bitwise put either way."""
+    algo = config(new_agent_init="random", newcomer_embedding_bound=bound).build_algo()
+    try:
+        train_until_learning(algo)
+        lrn = local_learner(algo)
+        algo.add_agents("green")                                  # green_1, few-shot phase
+        module = lrn.module
+        with torch.no_grad():                                     # as a runaway embedding
+            for name in ("policy_embedding", "critic_embedding"):
+                getattr(module["green_1"], name).fill_(100.0)
+                module["green_1"].target[name].fill_(100.0)
+        old = {a: own_parameters(module, a) for a in module.keys()
+               if a not in (SHARED_MODULE_ID, "green_1")}
+        updates = int(module[SHARED_MODULE_ID].critic_update_count)
+        while int(module[SHARED_MODULE_ID].critic_update_count) < updates + 4:
+            algo.train()
+        assert algo.dynamic_agents.phase == "few_shot"
+        for name in ("policy_embedding", "critic_embedding"):
+            ref = torch.stack([getattr(module[a], name) for a in old]).detach()
+            for value in (getattr(module["green_1"], name), module["green_1"].target[name]):
+                inside = bool(((value >= ref.min(0).values) & (value <= ref.max(0).values))
+                              .all())
+                assert inside is (bound == "old_agents_range"), (name, value)
+        for a, before in old.items():
+            assert all(torch.equal(before[n], p) for n, p in own_parameters(module, a).items())
+    finally:
+        algo.stop()
+
+
+def test_the_embedding_bound_needs_id_embeddings():
+    with pytest.raises(ValueError, match="newcomer_embedding_bound='old_agents_range' is not "
+                                         "allowed with use_id_embedding=False"):
+        config(newcomer_embedding_bound="old_agents_range").training(
+            use_id_embedding=False).validate()

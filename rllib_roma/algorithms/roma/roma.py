@@ -209,6 +209,7 @@ class RoMAConfig(AlgorithmConfig):
         init_search_episodes: int = NotProvided,
         few_shot_lr: float | None = NotProvided,
         few_shot_actor_loss: str = NotProvided,
+        newcomer_embedding_bound: str = NotProvided,
         remove_module_after_episodes: int | None = NotProvided,
         agent_schedule: list | None = NotProvided,
         **unknown,
@@ -386,6 +387,11 @@ class RoMAConfig(AlgorithmConfig):
         """Checks, changes nothing: every setting against its table entry, then what
         settings and the env must agree on (one probe env)."""
         check_settings(self, (*self.SETTINGS, *RLLIB_CHECKS))
+        if self.newcomer_embedding_bound != "none" and not self.use_id_embedding:
+            raise ValueError(
+                f"newcomer_embedding_bound={self.newcomer_embedding_bound!r} is not allowed "
+                "with use_id_embedding=False: there is no ID embedding to bound; allowed: "
+                "'none'")
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")

@@ -24,6 +24,7 @@ ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 #: Whose policy terms the actor loss counts in a few-shot phase (see the torch learner).
 FEW_SHOT_ACTOR_LOSSES = ("own", "all")
+NEWCOMER_EMBEDDING_BOUNDS = ("none", "old_agents_range")
 #: Whose reward an agent's critic learns: its own, its team's sum, or everyone's.
 REWARD_MODES = ("own", "team", "global")
 #: The token encoders' compute dtype; "auto": bfloat16 where the hardware has it natively.
@@ -173,6 +174,11 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),
+    S("newcomer_embedding_bound", "none", one_of(NEWCOMER_EMBEDDING_BOUNDS),
+      "old_agents_range: in a few-shot phase each learning agent's ID embeddings (policy, "
+      "critic; online and target) are clamped, at the phase start and after every update, "
+      "into the per-dimension [min, max] of the agents that do not learn, so the frozen "
+      "agents never see a token embedding outside what they were trained with"),
     S("remove_module_after_episodes", None, optional(int_at_least(0), "keep it"),
       "absence, in episodes, after which a departed agent's module is removed"),
     S("agent_schedule", None, SCHEDULE, "roster changes the algorithm applies, at_episode "

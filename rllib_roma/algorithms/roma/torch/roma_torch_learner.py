@@ -122,6 +122,33 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             for _, optimizer in self.get_optimizers_for_module(module_id):
                 for group in optimizer.param_groups:
                     group["lr"] = lr if few_shot_rate else group["base_lr"]
+        self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
+            else None
+        self.bound_embeddings()
+
+    @torch.no_grad()
+    def bound_embeddings(self) -> None:
+        """``newcomer_embedding_bound="old_agents_range"``, in a few-shot phase: each
+        learning agent's ID embeddings (online and target) := clamped into the
+        per-dimension [min, max] of the other agents' — every such embedding is a token
+        embedding in the frozen agents' inputs, so they never get one from outside the
+        range they were trained with. A no-op otherwise."""
+        learning = getattr(self, "_bounded_agents", None)
+        if not learning:
+            return
+        agents = [m for m in self.module.keys() if m != SHARED_MODULE_ID]
+        old = [self.module[m].unwrapped() for m in agents if m not in learning]
+        for name in ("policy_embedding", "critic_embedding"):
+            ref = torch.stack([getattr(m, name) for m in old if hasattr(m, name)]) \
+                if old else None
+            if ref is None or not len(ref):
+                continue
+            lo, hi = ref.min(0).values, ref.max(0).values
+            for aid in learning & set(agents):
+                module = self.module[aid].unwrapped()
+                if hasattr(module, name):
+                    getattr(module, name).clamp_(lo, hi)
+                    module.target[name].clamp_(lo, hi)
 
     def trains_in_phase(self, module_id: str, parameter_name: str, learning: set) -> bool:
         """Whether a parameter trains during a few-shot phase in which the ``learning``
@@ -332,6 +359,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         shared.critic_update_count += 1
         if getattr(self, "_actor_step", False):
             self.update_targets(self.config.tau)
+        self.bound_embeddings()
 
     @torch.no_grad()
     def update_targets(self, tau: float) -> None:
