@@ -81,3 +81,46 @@ def test_the_report_counts_a_crossing_that_fell_as_capped_and_names_it():
     note = report.not_held_note({"few_shot": summary})
     assert "seed 1 (crossed at 250)" in note and "seed 0" not in note
     assert report.not_held_note({"few_shot": report.method_summary({0: held})}) is None
+
+
+def test_join_settings_sweep_levers_per_method_or_for_all():
+    items = ["few_shot_lr=3e-3", "few_shot:newcomer_embedding_bound=old_agents_range",
+             "matd3_attention:few_shot_episodes=250", "maac:few_shot_lr=null"]
+    assert reproduce_runs.join_settings("few_shot", items) == {
+        "few_shot_lr": 3e-3, "newcomer_embedding_bound": "old_agents_range"}
+    assert reproduce_runs.join_settings("matd3_attention", items) == {
+        "few_shot_lr": 3e-3, "few_shot_episodes": 250}
+    assert reproduce_runs.join_settings("maac", items) == {"few_shot_lr": None}
+    assert reproduce_runs.join_settings("scratch", None) == {}
+    for bad, needle in (("few_shot_lr", "use KEY=VALUE or METHOD:KEY=VALUE"),
+                        ("fewshot:few_shot_lr=1", "method 'fewshot' is not one of")):
+        with pytest.raises(ValueError, match=needle):
+            reproduce_runs.parse_join_settings([bad])
+
+
+def test_a_bad_join_setting_is_one_clear_error_before_any_run(capsys):
+    from benchmarks.reproduction import reproduce
+
+    with pytest.raises(SystemExit) as err:
+        reproduce.main(["fig4a_3g3r", "--join-setting", "nope"])
+    assert err.value.code == 2
+    assert "--join-setting 'nope' is not allowed" in capsys.readouterr().err
+
+
+def test_runs_with_other_join_settings_go_to_another_file(tmp_path):
+    import json
+
+    from benchmarks.reproduction import reproduce
+
+    def args(join_setting):
+        return SimpleNamespace(
+            seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+            hold_episodes=200, join_setting=join_setting, leave_min_episodes=500,
+            checkpoint_minutes=30, pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1)
+
+    path = tmp_path / "reproduction.json"
+    path.write_text(json.dumps({"settings": {"eval_every": 50, "eval_episodes": 40,
+                                             "confirm_episodes": 200}}))   # as before
+    reproduce.Driver(args(None), path)                    # the same rules: continues
+    with pytest.raises(SystemExit, match="holds runs measured with other settings"):
+        reproduce.Driver(args(["few_shot:few_shot_lr=3e-3"]), path)

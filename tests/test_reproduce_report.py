@@ -180,7 +180,7 @@ def test_the_others_run_smallest_cap_first_and_a_seed_with_capped_roma_last(tmp_
     path.write_text(reproduce.json.dumps(doc))
     args = SimpleNamespace(
         seeds=[0, 1], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
-        hold_episodes=200,
+        hold_episodes=200, join_setting=None,
         leave_min_episodes=500, checkpoint_minutes=30, pp_stages=[200], roma_cap=3000,
         min_cap=2000, parallel=1)
     monkeypatch.setitem(reproduce.EXPERIMENTS, "fig5", {
@@ -234,7 +234,7 @@ def test_a_run_stopped_by_the_session_is_recorded_apart_and_still_to_run(tmp_pat
     path.write_text(reproduce.json.dumps(doc))
     args = SimpleNamespace(
         seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
-        hold_episodes=200,
+        hold_episodes=200, join_setting=None,
         leave_min_episodes=500, checkpoint_minutes=30, pp_stages=[200], roma_cap=3000,
         min_cap=2000, parallel=1)
     monkeypatch.setitem(reproduce.EXPERIMENTS, "fig5", {

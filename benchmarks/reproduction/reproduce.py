@@ -152,16 +152,16 @@ class Driver:
             "--hold-episodes", args.hold_episodes,
             "--leave-min-episodes", args.leave_min_episodes,
             "--checkpoint-minutes", args.checkpoint_minutes,
-            "--pp-stages", *args.pp_stages)]
+            "--pp-stages", *args.pp_stages,
+            *(x for item in args.join_setting or () for x in ("--join-setting", item)))]
         self.settings = {k: getattr(args, k) for k in (
             "eval_every", "eval_episodes", "confirm_episodes", "hold_episodes", "num_envs",
-            "roma_cap",
+            "roma_cap", "join_setting",
             "min_cap", "leave_min_episodes", "pp_stages")}
         old = self.doc.get("settings")
-        if old and {k: old.get(k) for k in ("eval_every", "eval_episodes",
-                                            "confirm_episodes")} != \
-                {k: self.settings[k] for k in ("eval_every", "eval_episodes",
-                                               "confirm_episodes")}:
+        compared = ("eval_every", "eval_episodes", "confirm_episodes", "join_setting")
+        if old and {k: old.get(k) or None for k in compared} != \
+                {k: self.settings[k] or None for k in compared}:
             raise SystemExit(f"{path} holds runs measured with other settings ({old}); "
                              "use another --out")
         self.doc["settings"] = self.settings
@@ -337,6 +337,12 @@ def main(argv=None):
     p.add_argument("--hold-episodes", type=int, default=200,
                    help="a join run trains on this long after its confirmed crossing; the "
                         "target counts as reached only if the final measure then holds it")
+    p.add_argument("--join-setting", action="append", metavar="[METHOD:]KEY=VALUE",
+                   help="a dynamic_agents setting on top of a join method's (repeatable; "
+                        "without METHOD: every join method), e.g. "
+                        "few_shot:newcomer_embedding_bound=old_agents_range or "
+                        "matd3_attention:few_shot_episodes=250; runs with other join "
+                        "settings go to another --out")
     p.add_argument("--roma-cap", type=int, default=3000,
                    help="cap of RoMA's own methods (their figure is a lower bound there)")
     p.add_argument("--min-cap", type=int, default=2000,
@@ -365,6 +371,12 @@ def main(argv=None):
     p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     p.add_argument("--cap", type=int, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    from benchmarks.reproduction.reproduce_runs import parse_join_settings
+
+    try:
+        parse_join_settings(args.join_setting)
+    except ValueError as e:
+        p.error(str(e))
     set_env_defaults()
     if args.worker:
         return worker(args)

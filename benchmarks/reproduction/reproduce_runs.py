@@ -21,6 +21,7 @@ agents are trained by the run itself, there is no join state to fix them to.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 import re
@@ -62,6 +63,35 @@ JOIN_METHODS = {
     "scratch": (None, {}),
 }
 LEAVE_METHODS = ("roma", "scratch")
+
+
+def parse_join_settings(items) -> dict:
+    """``--join-setting [METHOD:]KEY=VALUE`` (repeatable) → {method or "*": {key: value}}:
+    `dynamic_agents` settings on top of `JOIN_METHODS` for one join method or all of them
+    (the levers the issue-30 sweeps turn). VALUE is JSON where it parses (1e-2, null,
+    true), else a string."""
+    out: dict = {}
+    for item in items or ():
+        target, sep, value = item.partition("=")
+        method, _, key = target.rpartition(":")
+        if not sep or not key:
+            raise ValueError(f"--join-setting {item!r} is not allowed; use KEY=VALUE or "
+                             "METHOD:KEY=VALUE, e.g. few_shot:few_shot_lr=3e-3")
+        if method and method not in JOIN_METHODS:
+            raise ValueError(f"--join-setting {item!r}: method {method!r} is not one of "
+                             f"{sorted(JOIN_METHODS)}")
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        out.setdefault(method or "*", {})[key] = parsed
+    return out
+
+
+def join_settings(method: str, items) -> dict:
+    """The overrides ``items`` (`parse_join_settings`) give ``method``: all, then its own."""
+    parsed = parse_join_settings(items)
+    return {**parsed.get("*", {}), **parsed.get(method, {})}
 
 
 # ---------------------------------------------------------------------------- building
@@ -157,9 +187,14 @@ def old_agent_level(seed: int, args) -> dict:
 
 def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
     model, dynamic = JOIN_METHODS[method]
+    overrides = join_settings(method, getattr(args, "join_setting", None))
+    dynamic = {**dynamic, **overrides}
     g, r = team_sizes(size)
-    checkpoint = RunCheckpoint(run_key("join", method, size, seed, target, cap),
-                               args.checkpoint_minutes)
+    key = run_key("join", method, size, seed, target, cap)
+    if overrides:                          # a stopped run continues only with its settings
+        key += "_" + hashlib.sha256(json.dumps(overrides, sort_keys=True).encode()) \
+            .hexdigest()[:12]
+    checkpoint = RunCheckpoint(key, args.checkpoint_minutes)
     if checkpoint.exists():
         algo, loop = checkpoint.load(algo_class(model))
         print(f"[{method} {size} seed {seed}] continues its stopped run at episode "
@@ -169,7 +204,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             algo = scratch(size, seed, args.num_envs, cap)
             before = None
         else:
-            if dynamic.get("adaptation_mode") == "few_shot":
+            if dynamic.get("adaptation_mode") == "few_shot" \
+                    and "few_shot_episodes" not in overrides:
                 dynamic = {**dynamic, "few_shot_episodes": cap}
             algo = pretrained(model, seed, args.num_envs, dynamic,
                               training={"checkpoint_replay": True})
@@ -189,6 +225,7 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
                             hold_episodes=args.hold_episodes)
         out["references"] = loop.get("references")
         out["newcomers"] = newcomers
+        out["join_settings"] = overrides
         if loop.get("pretrained_model"):
             out["pretrained_model"] = loop["pretrained_model"]
         # The roster's events (the start search's choices and returns, phase changes).
