@@ -3,7 +3,7 @@ SIGKILLed, a run resumed from a checkpoint in a fresh process).
 
     python tests/resume_driver.py OUT_DIR --iterations N [--checkpoint-at I ...]
                                   [--checkpoint-every] [--restore CHECKPOINT]
-                                  [--no-checkpoint-replay]
+                                  [--no-checkpoint-replay] [--search]
 
 After every iteration it appends one JSON line to OUT_DIR/log.jsonl: the iteration, phase,
 few-shot episodes left, frozen modules, replay rows, losses, and the checkpoint written
@@ -29,7 +29,9 @@ from roma_helpers import TINY, local_learner  # noqa: E402
 SCHEDULE = [{"at_episode": 16, "join": {"green": 1}}]
 
 
-def config(checkpoint_replay: bool):
+def config(checkpoint_replay: bool, search: bool = False):
+    """``search``: the newcomer's start comes from the default start search (4 episodes
+    per option), which is then under way for a few iterations after the join."""
     from rllib_roma import RoMAConfig
 
     return (RoMAConfig()
@@ -39,7 +41,9 @@ def config(checkpoint_replay: bool):
             .training(num_steps_sampled_before_learning_starts=300,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=1,
                       checkpoint_replay=checkpoint_replay, **TINY)
-            .dynamic_agents(few_shot_episodes=400, new_agent_init="all_mean")
+            .dynamic_agents(few_shot_episodes=400,
+                            new_agent_init="search" if search else "all_mean",
+                            init_search_episodes=4)
             .debugging(seed=3))
 
 
@@ -54,7 +58,10 @@ def describe(algo, iteration, result=None, checkpoint=None) -> dict:
             "critic_updates": int(learner.module.shared.critic_update_count.item()),
             "critic_loss": float(losses["critic_loss"]) if "critic_loss" in losses else None,
             "checkpoint_replay_mb": algo.checkpoint_replay_mb,
-            "checkpoint": checkpoint, "pid": os.getpid()}
+            "checkpoint": checkpoint, "pid": os.getpid(),
+            "search": None if dyn.search is None else dyn.search.get_state(),
+            "init_search": [{k: e.get(k) for k in ("chosen", "returns")}
+                            for e in dyn.events if e.get("event") == "init_search"]}
 
 
 def main():
@@ -65,6 +72,7 @@ def main():
     p.add_argument("--checkpoint-every", action="store_true")
     p.add_argument("--restore")
     p.add_argument("--no-checkpoint-replay", action="store_true")
+    p.add_argument("--search", action="store_true")
     args = p.parse_args()
     import numpy as np
     import torch
@@ -87,7 +95,7 @@ def main():
         algo = RoMA.from_checkpoint(args.restore)
         write(describe(algo, "restored"))
     else:
-        algo = config(not args.no_checkpoint_replay).build_algo()
+        algo = config(not args.no_checkpoint_replay, args.search).build_algo()
     for _ in range(args.iterations):
         result = algo.train()
         it = algo.training_iteration

@@ -163,3 +163,22 @@ def test_env_resume_state_gives_a_copy_the_next_episode_or_the_running_ones_star
         fresh = make()
         fresh.reset(seed=5)
         assert np.array_equal(copy.state(), fresh.state())          # the episode's start
+
+
+def test_a_resume_in_the_middle_of_a_start_search_gives_the_same_decision(tmp_path):
+    """Checkpoint while the newcomer's start search is between options (one tried, two to
+    go), resume in a fresh process: the same returns per option, the same choice, and
+    bitwise the same weights as the uninterrupted run."""
+    full = run_driver(tmp_path / "full", "--search", "--iterations", "10",
+                      "--checkpoint-at", "5")
+    mid = full[4]
+    assert mid["checkpoint"] and mid["search"] is not None and mid["search"]["index"] == 1
+    resumed = run_driver(tmp_path / "resumed", "--restore", mid["checkpoint"],
+                         "--iterations", "5")
+    assert resumed[0]["search"] == mid["search"]                 # the books came back
+    decided = full[-1]["init_search"]
+    assert decided and decided[0]["chosen"] == {"green_1": decided[0]["chosen"]["green_1"]}
+    assert resumed[-1]["init_search"] == decided                 # same returns, same choice
+    wa, wb = np.load(tmp_path / "full" / "weights.npz"), np.load(
+        tmp_path / "resumed" / "weights.npz")
+    assert [k for k in wa.files if not np.array_equal(wa[k], wb[k])] == []
