@@ -91,9 +91,11 @@ def test_join_settings_sweep_levers_per_method_or_for_all():
     assert reproduce_runs.join_settings("matd3_attention", items) == {
         "few_shot_lr": 3e-3, "few_shot_episodes": 250}
     assert reproduce_runs.join_settings("maac", items) == {"few_shot_lr": None}
-    assert reproduce_runs.join_settings("scratch", None) == {}
+    assert reproduce_runs.join_settings("scratch", items) == {}       # it has no join
     for bad, needle in (("few_shot_lr", "use KEY=VALUE or METHOD:KEY=VALUE"),
-                        ("fewshot:few_shot_lr=1", "method 'fewshot' is not one of")):
+                        ("fewshot:few_shot_lr=1", "method 'fewshot' is not one of"),
+                        ("scratch:few_shot_lr=1", "scratch has no join"),
+                        ("few_shot:lr=1", "'lr' is not a dynamic_agents setting")):
         with pytest.raises(ValueError, match=needle):
             reproduce_runs.parse_join_settings([bad])
 

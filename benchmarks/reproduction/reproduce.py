@@ -339,7 +339,8 @@ def main(argv=None):
                         "target counts as reached only if the final measure then holds it")
     p.add_argument("--join-setting", action="append", metavar="[METHOD:]KEY=VALUE",
                    help="a dynamic_agents setting on top of a join method's (repeatable; "
-                        "without METHOD: every join method), e.g. "
+                        "without METHOD: every join method but scratch, which has no "
+                        "join), e.g. "
                         "few_shot:newcomer_embedding_bound=old_agents_range or "
                         "matd3_attention:few_shot_episodes=250; runs with other join "
                         "settings go to another --out")

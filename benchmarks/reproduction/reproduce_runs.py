@@ -77,9 +77,18 @@ def parse_join_settings(items) -> dict:
         if not sep or not key:
             raise ValueError(f"--join-setting {item!r} is not allowed; use KEY=VALUE or "
                              "METHOD:KEY=VALUE, e.g. few_shot:few_shot_lr=3e-3")
+        if method == "scratch":
+            raise ValueError(f"--join-setting {item!r} is not allowed: scratch has no join "
+                             "(a fresh model at the new size, RoMAConfig's defaults)")
         if method and method not in JOIN_METHODS:
             raise ValueError(f"--join-setting {item!r}: method {method!r} is not one of "
                              f"{sorted(JOIN_METHODS)}")
+        from rllib_roma.algorithms.roma.roma_settings import DYNAMIC_AGENTS_SETTINGS
+
+        names = sorted(setting.name for setting in DYNAMIC_AGENTS_SETTINGS)
+        if key not in names:
+            raise ValueError(f"--join-setting {item!r}: {key!r} is not a dynamic_agents "
+                             f"setting; allowed: {', '.join(names)}")
         try:
             parsed = json.loads(value)
         except json.JSONDecodeError:
@@ -89,8 +98,11 @@ def parse_join_settings(items) -> dict:
 
 
 def join_settings(method: str, items) -> dict:
-    """The overrides ``items`` (`parse_join_settings`) give ``method``: all, then its own."""
+    """The overrides ``items`` (`parse_join_settings`) give ``method``: all, then its own;
+    none for scratch, which has no join."""
     parsed = parse_join_settings(items)
+    if method == "scratch":
+        return {}
     return {**parsed.get("*", {}), **parsed.get(method, {})}
 
 
