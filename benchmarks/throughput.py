@@ -120,12 +120,22 @@ def roma_config(n, num_envs, num_env_runners=None, token_encoder_dtype=None):
     return cfg.env_runners(num_envs_per_env_runner=num_envs).debugging(seed=0)
 
 
+def learner_update(algo, rows) -> None:
+    """One ``learner_group.update`` on replay ``rows``, as `RoMA.training_step` runs it."""
+    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+    from rllib_roma import SHARED_MODULE_ID
+
+    batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(dict(rows))},
+                            env_steps=algo.config.train_batch_size_per_learner)
+    algo.learner_group.update(batch=batch, timesteps={})
+
+
 def learner_costs(algo, repeats, reference=True):
     """ms per ``learner_group.update`` and per plain-torch reference update, critic-only
     and with the actor, on the same batch (``reference=False``: the update only, for
     checkouts older than the learner methods the reference calls)."""
     import torch
-    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 
     from rllib_roma import SHARED_MODULE_ID
 
@@ -137,11 +147,9 @@ def learner_costs(algo, repeats, reference=True):
         return int(shared.critic_update_count.item() + 1) % cfg.policy_delay == 0
 
     def rllib_update():
-        batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(dict(rows))},
-                                env_steps=cfg.train_batch_size_per_learner)
         actor = is_actor_step()
         t = time.perf_counter()
-        algo.learner_group.update(batch=batch, timesteps={})
+        learner_update(algo, rows)
         return actor, (time.perf_counter() - t) * 1e3
 
     params = [p for m in lrn.module.values() for p in m.parameters() if p.requires_grad]

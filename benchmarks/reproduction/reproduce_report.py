@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.lib.evaluation import median_range
+from benchmarks.lib.evaluation import old_agents_drift as drift_since_join
 from benchmarks.lib.plotting import pyplot, save
 from benchmarks.lib.probes import old_selectors_by_type, plot_selector_scatter, team_blocks
 
@@ -78,7 +79,7 @@ def old_agents_drift(run) -> float | None:
            if "newcomer_returns" in p]
     if len(ref) < 2 or ref[0] == 0:
         return None
-    return max(0.0, max((ref[0] - r) / abs(ref[0]) for r in ref))
+    return max(0.0, max(drift_since_join(ref[0], r) for r in ref))
 
 
 def drift_note(methods: dict) -> str | None:

@@ -70,6 +70,9 @@ def parse_join_settings(items) -> dict:
     `dynamic_agents` settings on top of `JOIN_METHODS` for one join method or all of them
     (the levers the issue-30 sweeps turn). VALUE is JSON where it parses (1e-2, null,
     true), else a string."""
+    from rllib_roma.algorithms.roma.roma_settings import DYNAMIC_AGENTS_SETTINGS
+
+    names = sorted(setting.name for setting in DYNAMIC_AGENTS_SETTINGS)
     out: dict = {}
     for item in items or ():
         target, sep, value = item.partition("=")
@@ -83,9 +86,6 @@ def parse_join_settings(items) -> dict:
         if method and method not in JOIN_METHODS:
             raise ValueError(f"--join-setting {item!r}: method {method!r} is not one of "
                              f"{sorted(JOIN_METHODS)}")
-        from rllib_roma.algorithms.roma.roma_settings import DYNAMIC_AGENTS_SETTINGS
-
-        names = sorted(setting.name for setting in DYNAMIC_AGENTS_SETTINGS)
         if key not in names:
             raise ValueError(f"--join-setting {item!r}: {key!r} is not a dynamic_agents "
                              f"setting; allowed: {', '.join(names)}")

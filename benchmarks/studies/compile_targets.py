@@ -20,21 +20,14 @@ import time
 from benchmarks.lib import RESULTS
 from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import set_env_defaults
-from benchmarks.throughput import learner_costs, roma_config
+from benchmarks.throughput import learner_costs, learner_update, roma_config
 
 
 def warm_up(algo):
     """Two updates (critic only, then with the actor) outside any dispatch mode: dynamo
     skips a frame first met under `FlopCounterMode` (as in `learner_costs`) for good."""
-    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
-
-    from rllib_roma import SHARED_MODULE_ID
-
-    size = algo.config.train_batch_size_per_learner
     for _ in range(algo.config.policy_delay):
-        batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(dict(algo.replay.sample(size)))},
-                                env_steps=size)
-        algo.learner_group.update(batch=batch, timesteps={})
+        learner_update(algo, algo.replay.sample(algo.config.train_batch_size_per_learner))
 
 
 def measure(n, repeats):

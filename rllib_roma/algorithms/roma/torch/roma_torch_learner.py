@@ -136,19 +136,18 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         learning = getattr(self, "_bounded_agents", None)
         if not learning:
             return
-        agents = [m for m in self.module.keys() if m != SHARED_MODULE_ID]
-        old = [self.module[m].unwrapped() for m in agents if m not in learning]
+        agents = {m: self.module[m].unwrapped() for m in self.module.keys()
+                  if m != SHARED_MODULE_ID}
         for name in ("policy_embedding", "critic_embedding"):
-            ref = torch.stack([getattr(m, name) for m in old if hasattr(m, name)]) \
-                if old else None
-            if ref is None or not len(ref):
+            old = [getattr(m, name) for a, m in agents.items()
+                   if a not in learning and hasattr(m, name)]
+            if not old:
                 continue
-            lo, hi = ref.min(0).values, ref.max(0).values
-            for aid in learning & set(agents):
-                module = self.module[aid].unwrapped()
-                if hasattr(module, name):
-                    getattr(module, name).clamp_(lo, hi)
-                    module.target[name].clamp_(lo, hi)
+            lo, hi = torch.stack(old).aminmax(dim=0)
+            for a in learning & agents.keys():
+                if hasattr(agents[a], name):
+                    getattr(agents[a], name).clamp_(lo, hi)
+                    agents[a].target[name].clamp_(lo, hi)
 
     def trains_in_phase(self, module_id: str, parameter_name: str, learning: set) -> bool:
         """Whether a parameter trains during a few-shot phase in which the ``learning``
