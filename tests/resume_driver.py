@@ -30,8 +30,8 @@ SCHEDULE = [{"at_episode": 16, "join": {"green": 1}}]
 
 
 def config(checkpoint_replay: bool, search: bool = False):
-    """``search``: the newcomer's start comes from the default start search (4 episodes
-    per option), which is then under way for a few iterations after the join."""
+    """``search``: the newcomer's start comes from the default start search (parallel,
+    12 episodes: 3 options, 4 episodes each), under way for 3 iterations after the join."""
     from rllib_roma import RoMAConfig
 
     return (RoMAConfig()
@@ -43,7 +43,7 @@ def config(checkpoint_replay: bool, search: bool = False):
                       checkpoint_replay=checkpoint_replay, **TINY)
             .dynamic_agents(few_shot_episodes=400,
                             new_agent_init="search" if search else "all_mean",
-                            init_search_episodes=4)
+                            init_search_total_episodes=12)
             .debugging(seed=3))
 
 

@@ -147,17 +147,24 @@ def test_default_start_never_reads_the_team(ray_session):
     copy of every existing agent of either team) for a few episodes, frozen, and keeps
     the one whose episodes earned it the most."""
     assert RoMAConfig().new_agent_init == "search"
+    assert RoMAConfig().init_search_design == "parallel"
     starts = {}
     for team in ("green", "red"):
-        algo = config(init_search_episodes=4).build_algo()
+        # 28 episodes = 7 blocks: enough for all three options (`max_options`).
+        algo = config(init_search_total_episodes=28).build_algo()
         try:
             m = local_learner(algo).module
             (new,) = algo.add_agents(team)
             expected = {n: (p + dict(m["red_0"].named_parameters())[n]) / 2
                         for n, p in m["green_0"].named_parameters()}
             starts[team] = own_parameters(m, new)
-            for n, p in starts[team].items():
-                assert torch.allclose(p, expected[n]), n
+            first = algo.dynamic_agents.search.worn[new]       # the design's first draw
+            if first == "mean":
+                for n, p in starts[team].items():
+                    assert torch.allclose(p, expected[n]), n
+            else:                                              # a copy of that agent
+                assert all(torch.equal(p, own_parameters(m, first)[n])
+                           for n, p in starts[team].items())
             while algo.dynamic_agents.search is not None:
                 assert algo.dynamic_agents.nothing_trains()      # the newcomer is frozen
                 algo.train()
@@ -177,8 +184,29 @@ def test_default_start_never_reads_the_team(ray_session):
         assert torch.equal(starts["green"][n], starts["red"][n]), n
 
 
+def test_the_parallel_search_decides_all_newcomers_of_a_join_together(ray_session):
+    """Two newcomers search at once, both frozen, each wearing a drawn option per
+    iteration; both are decided after their own episodes and train from then on."""
+    algo = config(init_search_total_episodes=12).build_algo()
+    try:
+        new = algo.add_agents("green") + algo.add_agents("red")
+        lrn, dyn = local_learner(algo), algo.dynamic_agents
+        iterations = 0
+        while dyn.search is not None:
+            assert sorted(set(lrn.module.keys()) - set(lrn.frozen_module_ids())) == []
+            assert sorted(dyn.search.undecided()) == sorted(new)
+            algo.train()
+            iterations += 1
+        (event,) = [e for e in dyn.events if e["event"] == "init_search"]
+        assert event["design"] == "parallel" and sorted(event["chosen"]) == sorted(new)
+        assert iterations <= 4                    # 12 own episodes at 4 per iteration
+        assert sorted(set(lrn.module.keys()) - set(lrn.frozen_module_ids())) == sorted(new)
+    finally:
+        algo.stop()
+
+
 def test_a_newcomer_trains_as_soon_as_its_search_has_chosen(ray_session):
-    algo = config(init_search_episodes=4).build_algo()
+    algo = config(init_search_design="sequential", init_search_episodes=4).build_algo()
     try:
         algo.add_agents("green")
         algo.add_agents("red")
@@ -268,6 +296,9 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
     ({"few_shot_lr": 0}, r"few_shot_lr=0 is not allowed"),
     ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
     ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
+    ({"init_search_design": "fast"}, r"init_search_design='fast' is not allowed.*"
+                                     r"\['parallel', 'sequential'\]"),
+    ({"init_search_total_episodes": 1.5}, r"init_search_total_episodes=1.5 is not allowed"),
     ({"few_shot_actor_loss": "mine"}, r"few_shot_actor_loss='mine' is not allowed; "
                                       r"allowed: \['own', 'all'\]"),
     ({"new_agent_init": "mean"}, r"new_agent_init='mean' is not allowed; allowed: "
@@ -300,7 +331,7 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
               .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
                         num_steps_sampled_before_learning_starts=500, **CLONABLE)
               .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              init_search_episodes=12)
+                              init_search_total_episodes=60)
               .debugging(seed=0))
     algo = config.build_algo()
     try:

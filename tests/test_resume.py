@@ -166,13 +166,15 @@ def test_env_resume_state_gives_a_copy_the_next_episode_or_the_running_ones_star
 
 
 def test_a_resume_in_the_middle_of_a_start_search_gives_the_same_decision(tmp_path):
-    """Checkpoint while the newcomer's start search is between options (one tried, two to
-    go), resume in a fresh process: the same returns per option, the same choice, and
+    """Checkpoint while the newcomer's start search is between options (one block played,
+    two to go), resume in a fresh process: the same returns per option, the same choice, and
     bitwise the same weights as the uninterrupted run."""
     full = run_driver(tmp_path / "full", "--search", "--iterations", "10",
                       "--checkpoint-at", "5")
     mid = full[4]
-    assert mid["checkpoint"] and mid["search"] is not None and mid["search"]["index"] == 1
+    assert mid["checkpoint"] and mid["search"] is not None
+    assert mid["search"]["design"] == "parallel" and len(mid["search"]["blocks"]) == 1
+    assert mid["search"]["agents"] == ["green_1"]                # still undecided
     resumed = run_driver(tmp_path / "resumed", "--restore", mid["checkpoint"],
                          "--iterations", "5")
     assert resumed[0]["search"] == mid["search"]                 # the books came back

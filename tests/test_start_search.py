@@ -1,6 +1,16 @@
-"""The start search's books when agents leave or modules go (found by the churn soak: a
-newcomer's module removed during its search made the next option a KeyError)."""
+"""The start searches: their books when agents leave or modules go (found by the churn
+soak: a newcomer's module removed during its search made the next option a KeyError), and
+the parallel search's estimate on synthetic games with a planted best option."""
 
+import numpy as np
+import pytest
+
+from rllib_roma.algorithms.roma.roster.identity_clusters import medoids
+from rllib_roma.algorithms.roma.roster.parallel_start_search import (
+    ParallelStartSearch,
+    fit_own_effects,
+    max_options,
+)
 from rllib_roma.algorithms.roma.roster.start_search import MEAN, StartSearch
 
 
@@ -38,3 +48,121 @@ def test_a_removed_module_is_no_option_and_no_part_of_a_mean():
     assert "green_0" not in s.returns["green_1"]
     # A searched agent's own module going ends its search.
     assert s.forget("green_1") == [("green_1", MEAN)] and s.current == ("red_1", MEAN)
+
+
+# ---------------------------------------------------------------- the parallel search
+def _play(search, effect, rng, sigma, episodes_per_block=4, team_reward=True):
+    """Runs ``search`` to its end on a synthetic game: each episode's own return of a
+    searcher is the sum of every searcher's planted option effect (the team reward is
+    shared) plus noise. Returns the (agent, option) worn, updated as the search asks."""
+    worn = dict(search.add_agents(list(effect), mean_of=[]))
+    blocks = 0
+    while not search.done:
+        blocks += 1
+        assert blocks < 1000
+        for _ in range(episodes_per_block):
+            team = sum(effect[a][worn[a]] for a in effect) + rng.normal(0, sigma)
+            search.record_episode({a: team if team_reward else effect[a][worn[a]]
+                                   for a in search.undecided()})
+        for agent, option in search.step():
+            worn[agent] = option
+    return blocks
+
+
+@pytest.mark.parametrize("num_new,options", [(2, [MEAN, "g0", "g1", "r0", "r1"]),
+                                             (12, ["g0", "r0"])])
+def test_the_parallel_search_finds_every_planted_option_within_100_episodes(num_new,
+                                                                            options):
+    """Every newcomer at once, decided after 100 own episodes whatever their number, and
+    each finds its planted best option although the team reward mixes everyone's: the
+    additive fit takes the other newcomers' options out."""
+    rng = np.random.default_rng(0)
+    effect = {}
+    for i in range(num_new):
+        best = options[i % len(options)]
+        effect[f"new_{i}"] = {o: 0.0 if o == best else -2.0 for o in options}
+    search = ParallelStartSearch(options, total_episodes=100, seed=1)
+    blocks = _play(search, effect, rng, sigma=1.0)
+    assert blocks == 25                                    # 100 episodes, 4 per block
+    assert {a: search.chosen[a] for a in effect} == {
+        a: max(e, key=e.get) for a, e in effect.items()}
+    # Without the others' options in the fit (per-option means), the same data is noisier:
+    # the fitted effects of the additive model are closer to the planted ones.
+    err_fit = err_means = 0.0
+    for a, planted in effect.items():
+        means = fit_own_effects(search.blocks, a, options, only_own=True)
+        fit = search.estimates[a]
+        for o in options:
+            err_fit += (fit[o] - fit[options[0]] - planted[o] + planted[options[0]]) ** 2
+            err_means += (means[o] - means[options[0]] - planted[o]
+                          + planted[options[0]]) ** 2
+    if num_new > 2:
+        assert err_fit < err_means, (err_fit, err_means)
+
+
+def test_the_parallel_search_decides_with_own_returns_only_and_resumes_the_same():
+    """A checkpoint mid-search (its state through JSON, as in a checkpoint) continues to
+    the same design, the same estimates and the same choices as the uninterrupted one."""
+    import json
+
+    options = [MEAN, "g0", "r0"]
+    effect = {"new_0": {MEAN: -1.0, "g0": 0.0, "r0": -3.0},
+              "new_1": {MEAN: -1.0, "g0": -3.0, "r0": 0.0}}
+
+    def run(stop_after=None):
+        rng = np.random.default_rng(7)
+        s = ParallelStartSearch(options, total_episodes=40, seed=3)
+        worn = dict(s.add_agents(list(effect), mean_of=["g0", "r0"]))
+        blocks = 0
+        while not s.done:
+            for _ in range(4):
+                team = sum(effect[a][worn[a]] for a in effect) + rng.normal(0, 0.5)
+                s.record_episode({a: team for a in s.undecided()})
+            for agent, option in s.step():
+                worn[agent] = option
+            blocks += 1
+            if blocks == stop_after:
+                s = ParallelStartSearch.from_state(json.loads(json.dumps(s.get_state())))
+        return s
+
+    full, resumed = run(), run(stop_after=4)
+    assert full.chosen == resumed.chosen == {"new_0": "g0", "new_1": "r0"}
+    assert full.estimates == resumed.estimates and full.blocks == resumed.blocks
+
+
+def test_the_parallel_search_bookkeeping_on_leave_and_removal():
+    s = ParallelStartSearch([MEAN, "g0", "r0"], total_episodes=8, seed=0)
+    worn = dict(s.add_agents(["new_0", "new_1"], mean_of=["g0", "r0"]))
+    assert set(worn) == {"new_0", "new_1"} and set(worn.values()) <= set(s.options)
+    assert s.step() == []                                  # no episode yet: no block
+    s.record_episode({"new_0": 1.0, "new_1": 1.0})
+    s.step()
+    (left,) = s.leave("new_0")                             # keeps its best so far
+    assert left == ("new_0", worn["new_0"]) and s.undecided() == ["new_1"]
+    wearing = s.worn["new_1"]
+    moved = s.forget(wearing) if wearing != MEAN else s.forget("g0")
+    assert wearing not in s.options or wearing == MEAN
+    assert all(o in s.options for _, o in moved)
+    assert "g0" not in s.mean_of["new_1"] or wearing != MEAN
+    assert s.finish_now() == [("new_1", s.chosen["new_1"])] and s.done
+
+
+def test_max_options_keeps_the_fit_determined():
+    assert max_options(2, 25) == 11          # 1 + 2 x 10 unknowns + 4 spare <= 25
+    assert max_options(12, 25) == 2          # never fewer than 2
+    for n in range(1, 13):
+        k = max_options(n, 25)
+        assert k == 2 or 1 + n * (k - 1) + 4 <= 25
+
+
+def test_medoids_find_planted_identity_clusters_without_labels():
+    """Two tight groups of identity vectors (no labels given): one medoid from each."""
+    rng = np.random.default_rng(0)
+    centres = {"a": np.zeros(8), "b": np.full(8, 5.0)}
+    vectors = {f"agent_{i}": centres["ab"[i % 2]] + rng.normal(0, 0.1, 8) for i in range(6)}
+    picked = medoids(vectors, 2)
+    assert len(picked) == 2
+    assert {int(p.split("_")[1]) % 2 for p in picked} == {0, 1}
+    assert medoids(vectors, 10) == sorted(vectors)
+    with pytest.raises(ValueError, match="k=0 is not allowed"):
+        medoids(vectors, 0)

@@ -25,6 +25,7 @@ import hashlib
 import inspect
 import logging
 
+import numpy as np
 from ray import cloudpickle
 from ray.rllib.algorithms.algorithm import Algorithm
 from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
@@ -206,6 +207,8 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_episodes: int = NotProvided,
         adaptation_mode: str = NotProvided,
         new_agent_init: str = NotProvided,
+        init_search_design: str = NotProvided,
+        init_search_total_episodes: int = NotProvided,
         init_search_episodes: int = NotProvided,
         few_shot_lr: float | None = NotProvided,
         few_shot_actor_loss: str = NotProvided,
@@ -513,7 +516,20 @@ class RoMA(Algorithm):
         self._sampler = CycleSampler(self.env_runner_group, self.config.env_steps_per_cycle,
                                      self.config.sample_timeout_s)
         self.dynamic_agents = DynamicAgents(self.config, probe, self.config.policies,
-                                            mc["slot_index"])
+                                            mc["slot_index"],
+                                            identity_vectors=self._identity_vectors)
+
+    def _identity_vectors(self, module_ids) -> dict:
+        """Each agent's own parameters (ID embeddings, selector logits) as one float64
+        vector, from the first learner (all hold the same weights)."""
+        def read(learner, _ids=tuple(module_ids)):
+            return {m: np.concatenate([p.detach().double().cpu().numpy().ravel()
+                                       for _, p in sorted(learner.module[m].named_parameters())])
+                    for m in _ids}
+        result = next(iter(self.learner_group.foreach_learner(read)))
+        if not result.ok:
+            raise result.get()
+        return result.get()
 
     def restore_env_runners(self, env_runner_group) -> list[int]:
         """RLlib's restore, then the current roster on the restarted runners.

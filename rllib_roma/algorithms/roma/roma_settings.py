@@ -24,6 +24,9 @@ ADAPTATION_MODES = ("few_shot_fine_tune", "few_shot")
 NEW_AGENT_INITS = ("search", "all_mean", "random", "team_mean")
 #: Whose policy terms the actor loss counts in a few-shot phase (see the torch learner).
 FEW_SHOT_ACTOR_LOSSES = ("own", "all")
+#: How the "search" start tries its options: all newcomers at once (`parallel_start_search`)
+#: or one newcomer and one option at a time (`start_search`, v0.4).
+INIT_SEARCH_DESIGNS = ("parallel", "sequential")
 NEWCOMER_EMBEDDING_BOUNDS = ("none", "old_agents_range")
 #: Whose reward an agent's critic learns: its own, its team's sum, or everyone's.
 REWARD_MODES = ("own", "team", "global")
@@ -168,7 +171,16 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "and selectors start: the search tries the all-agents mean and each existing "
       "agent's own parameters and keeps the best own return (never reads the team); "
       "team_mean reads the team"),
-    S("init_search_episodes", 20, int_at_least(0), "search: episodes each option is worn"),
+    S("init_search_design", "parallel", one_of(INIT_SEARCH_DESIGNS), "search: parallel "
+      "(every newcomer wears an option each iteration, a fresh random order per round, "
+      "and an additive least-squares fit of its own returns decides; the options are the "
+      "mean and every old agent, or label-free clusters of the old agents' identities when "
+      "that many would leave the fit undetermined) or sequential (one newcomer, one option "
+      "at a time)"),
+    S("init_search_total_episodes", 100, int_at_least(0), "parallel search: own episodes "
+      "after which a newcomer is decided, however many joined"),
+    S("init_search_episodes", 20, int_at_least(0), "sequential search: episodes each "
+      "option is worn"),
     S("few_shot_lr", 1e-2, optional(number_above(0), "actor_lr / critic_lr"),
       "learning rate of the joining agents' own parameters in the phase"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "

@@ -45,9 +45,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
+from rllib_roma.algorithms.roma.roster.identity_clusters import medoids
+from rllib_roma.algorithms.roma.roster.parallel_start_search import (
+    ParallelStartSearch,
+    max_options,
+)
 from rllib_roma.algorithms.roma.roster.start_search import MEAN, StartSearch
 from rllib_roma.core.entity_tokens import find_spec_provider, read_spec
 from rllib_roma.core.roster import Roster
@@ -96,11 +99,15 @@ class DynamicAgents:
     algorithm. Built from its config, its probe env and the module ids it starts with;
     holds no reference to the algorithm."""
 
-    def __init__(self, config, probe_env, module_ids, slot_index: dict[str, int]):
+    def __init__(self, config, probe_env, module_ids, slot_index: dict[str, int],
+                 identity_vectors=None):
         """``probe_env``: one env as the runners build it; only its declared entity tokens
         (`rllib_roma.core.entity_tokens`), its agents at reset and its optional ``max_cycles``
-        are read."""
+        are read. ``identity_vectors(module_ids) -> {id: 1-D array}``: the agents' own
+        parameters, read only when a parallel start search must cluster the old agents
+        (`identity_clusters.py`)."""
         self.config = config
+        self.identity_vectors = identity_vectors
         self.probe_env = probe_env
         spec = read_spec(probe_env)
         self.roster = Roster.from_slots(spec.agent_types, initial_members(probe_env))
@@ -118,8 +125,9 @@ class DynamicAgents:
         self.learning: list[str] = []     # agents that train while the rest is frozen
         self.absent_since: dict[str, int] = {}
         self.events: list[dict[str, Any]] = []
-        # "search" start (`start_search.py`): who wears which option, returns seen.
-        self.search: StartSearch | None = None
+        # "search" start (`parallel_start_search.py`, `start_search.py`): who wears which
+        # option, returns seen.
+        self.search: ParallelStartSearch | StartSearch | None = None
         self._skip_search_returns = False
 
     # ------------------------------------------------------------------ queries
@@ -183,14 +191,14 @@ class DynamicAgents:
         new = [a for a in ids if a not in self.modules]
         returning = [a for a in ids if a not in new]
         reference = self.init_reference(team) if new else []
-        if new:
-            self._start_few_shot(new, reference)
+        restart = self._start_few_shot(new, reference) if new else {}
         self.roster = trial
         for aid in ids:
             self.absent_since.pop(aid, None)
         return RosterChange(
             members=self.members, mid_episode=mid_episode, new_agents=new,
-            start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
+            start_from=reference, restart=restart, freeze=bool(new),
+            trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
 
     def adopt(self, agent_ids, source: str = "env") -> RosterChange | None:
@@ -210,19 +218,20 @@ class DynamicAgents:
             return None
         new = [a for a in ids if a not in self.modules]
         returning = [a for a in ids if a not in new]
-        reference = []
+        reference, restart = [], {}
         if new:
             teams = {self.roster.team_of[a] for a in new}
             # The start never reads the team unless new_agent_init="team_mean" says so.
             reference = self.init_reference(teams.pop()) if len(teams) == 1 else \
                 self.init_reference(None)
-            self._start_few_shot(new, reference)
+            restart = self._start_few_shot(new, reference)
         self.roster.members.update(ids)
         for aid in ids:
             self.absent_since.pop(aid, None)
         return RosterChange(
             members=self.members if self.can_change_roster else None, new_agents=new,
-            start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
+            start_from=reference, restart=restart, freeze=bool(new),
+            trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
 
     def _check_can_change(self) -> None:
@@ -233,17 +242,67 @@ class DynamicAgents:
                 "mid_episode=False) method, so RoMA cannot change its agent set; add one "
                 "(docs/custom_envs.md), or keep the team fixed")
 
-    def _start_few_shot(self, new: list[str], reference: list[str]) -> None:
+    def _start_few_shot(self, new: list[str], reference: list[str]) -> dict[str, list[str]]:
+        """Books the phase (and the start search); returns the restarts to apply with the
+        join (a parallel search's first options)."""
         cfg = self.config
-        if cfg.new_agent_init == "search" and cfg.init_search_episodes > 0:
+        applies = []
+        if self._searches():
             if self.search is None:
                 old = [m for m in self.modules if m not in self.learning]
-                self.search = StartSearch(old, cfg.init_search_episodes)
-            self.search.add_agents(new, mean_of=reference)
+                self.search = self._new_search(old, len(new))
+            applies = self.search.add_agents(new, mean_of=reference)
+            self._skip_if_mixed(applies)
         self.modules += new
         self.learning = sorted(set(self.learning) | set(new))
         self.phase = "few_shot"
         self.phase_ends_at = self.episodes + cfg.few_shot_episodes
+        return {a: (list(reference) if o == MEAN else [o]) for a, o in applies}
+
+    def _searches(self) -> bool:
+        cfg = self.config
+        if cfg.new_agent_init != "search":
+            return False
+        if cfg.init_search_design == "parallel":
+            return cfg.init_search_total_episodes > 0
+        return cfg.init_search_episodes > 0
+
+    def _new_search(self, old: list[str], num_new: int):
+        cfg = self.config
+        if cfg.init_search_design == "sequential":
+            return StartSearch(old, cfg.init_search_episodes)
+        limit = max_options(num_new, self.search_blocks())
+        if len(old) + 1 <= limit:
+            options = [MEAN, *old]
+        else:                      # too many to fit: the medoids of the old identities
+            if self.identity_vectors is None:
+                raise RuntimeError("a parallel start search with more old agents than "
+                                   "options needs identity_vectors (RoMA passes them)")
+            options = medoids(self.identity_vectors(old), limit)
+        return ParallelStartSearch(options, cfg.init_search_total_episodes,
+                                   seed=cfg.seed or 0)
+
+    def search_blocks(self) -> int:
+        """Blocks (iterations with returns) a parallel search gets in its episodes: one
+        per iteration, at the episodes an iteration finishes; half of that when episodes
+        run across iterations (the next iteration's returns after a switch are skipped)."""
+        cfg = self.config
+        steps = cfg.get_rollout_fragment_length() * max(1, cfg.num_env_runners) * \
+            cfg.num_envs_per_env_runner
+        per_iteration = max(1, steps // self.max_cycles) if self.max_cycles else \
+            max(1, cfg.num_envs_per_env_runner * max(1, cfg.num_env_runners))
+        blocks = max(1, cfg.init_search_total_episodes // per_iteration)
+        return blocks // 2 if self._episodes_cross_iterations() else blocks
+
+    def _episodes_cross_iterations(self) -> bool:
+        return self.max_cycles is None or \
+            self.config.get_rollout_fragment_length() % self.max_cycles != 0
+
+    def _skip_if_mixed(self, applies) -> None:
+        """Episodes running across a change of option mix two options: skip the returns
+        of the next iteration, unless every sample() is whole episodes (then none does)."""
+        if applies:
+            self._skip_search_returns = self._episodes_cross_iterations()
 
     def init_reference(self, team: str) -> list[str]:
         """Agents whose mean a new agent of ``team`` starts from. Only "team_mean" looks
@@ -257,8 +316,8 @@ class DynamicAgents:
         return self.members
 
     def _search_change(self, finish: bool = False, applies=None) -> RosterChange | None:
-        """The "search" start: the next option (or an agent's final choice) once the
-        current one has been worn for ``init_search_episodes`` episodes; all final
+        """The "search" start: the next options (or final choices) the search asks for
+        after an iteration (`ParallelStartSearch.step`, `StartSearch.step`); all final
         choices at once with ``finish`` (the few-shot budget ran out); or the given
         ``applies`` (an agent left or a module was removed)."""
         if self.search is None:
@@ -267,18 +326,13 @@ class DynamicAgents:
             applies = self.search.finish_now() if finish else self.search.step()
         restart = {agent: (self.search.mean_of[agent] if option == MEAN else [option])
                    for agent, option in applies}
-        if applies:
-            # Episodes running across the switch mix two options: skip the returns of the
-            # next iteration, unless every sample() is whole episodes (then none does).
-            self._skip_search_returns = self.max_cycles is None or \
-                self.config.get_rollout_fragment_length() % self.max_cycles != 0
+        self._skip_if_mixed(applies)
         event = None
         if self.search.done:
             event = self.event(
                 "init_search", list(self.search.chosen), "search",
-                chosen=dict(self.search.chosen), returns={
-                    a: {o: (float(np.mean(r)) if r else None) for o, r in by.items()}
-                    for a, by in self.search.returns.items()})
+                chosen=dict(self.search.chosen), returns=self.search.summary(),
+                design=self.search.design, options=list(self.search.options))
             self.search = None
         if not applies and event is None:
             return None
@@ -352,17 +406,17 @@ class DynamicAgents:
 
     # ------------------------------------------------------------------ per iteration
     def observe_episodes(self, episodes) -> None:
-        """Finished episodes: counted, and the searched agent's own returns recorded."""
+        """Finished episodes: counted, and the searching agents' own returns recorded."""
         self.episodes += len(episodes)
-        if self.search is None or self.search.current is None:
+        if self.search is None or self.search.done:
             return
         if self._skip_search_returns:
             self._skip_search_returns = False
             return
-        agent = self.search.current[0]
+        searching = set(self.search.undecided())
         for ep in episodes:
-            if agent in ep.agent_episodes:
-                self.search.record({agent: ep.agent_episodes[agent].get_return()})
+            self.search.record_episode({a: e.get_return() for a, e in
+                                        ep.agent_episodes.items() if a in searching})
 
     def due_schedule(self) -> Iterator[RosterChange]:
         """The changes of the schedule entries whose ``at_episode`` has been reached.
@@ -457,4 +511,6 @@ class DynamicAgents:
         self.absent_since = dict(state["absent_since"])
         self.events = list(state["events"])
         search = state.get("search")
-        self.search = StartSearch.from_state(search) if search is not None else None
+        self.search = None if search is None else (
+            ParallelStartSearch if search.get("design") == "parallel" else StartSearch
+        ).from_state(search)

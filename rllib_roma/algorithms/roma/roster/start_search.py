@@ -26,6 +26,8 @@ MEAN = "mean"
 
 
 class StartSearch:
+    design = "sequential"
+
     def __init__(self, candidates, episodes_per_option: int):
         self.options = [MEAN, *candidates]
         self.episodes_per_option = episodes_per_option
@@ -48,14 +50,26 @@ class StartSearch:
     def undecided(self) -> list[str]:
         return list(self.agents)
 
+    def summary(self) -> dict[str, dict[str, float | None]]:
+        """Per agent, the mean own return of each option (None: not tried)."""
+        return {a: {o: (float(np.mean(r)) if r else None) for o, r in by.items()}
+                for a, by in self.returns.items()}
+
     # ------------------------------------------------------------------ updates
-    def add_agents(self, agents, mean_of) -> None:
-        """New joiners wait their turn wearing their start (the mean of ``mean_of``)."""
+    def add_agents(self, agents, mean_of) -> list[tuple[str, str]]:
+        """New joiners wait their turn wearing their start (the mean of ``mean_of``, which
+        they wear already: nothing to apply)."""
         for a in agents:
             if a not in self.agents and a not in self.chosen:
                 self.agents.append(a)
                 self.mean_of[a] = list(mean_of)
                 self.returns[a] = {o: [] for o in self.options}
+        return []
+
+    def record_episode(self, own_returns: dict[str, float]) -> None:
+        """One finished episode's own returns; only the agent being tried counts."""
+        if self.current is not None and self.current[0] in own_returns:
+            self.record({self.current[0]: own_returns[self.current[0]]})
 
     def record(self, agent_returns: dict[str, float]) -> None:
         """Own episode returns of the agent being tried (other agents' are ignored)."""
@@ -130,8 +144,9 @@ class StartSearch:
 
     # ------------------------------------------------------------------ checkpoints
     def get_state(self) -> dict[str, Any]:
-        return {"options": self.options, "episodes_per_option": self.episodes_per_option,
-                "agents": self.agents, "mean_of": self.mean_of, "index": self.index,
+        return {"design": self.design, "options": self.options,
+                "episodes_per_option": self.episodes_per_option, "agents": self.agents,
+                "mean_of": self.mean_of, "index": self.index,
                 "returns": self.returns, "chosen": self.chosen}
 
     @classmethod

@@ -1,0 +1,47 @@
+"""Label-free clusters of the old agents' identities, for a start search with few options.
+
+Why: the parallel start search (`parallel_start_search.py`) can afford only a few options
+when many agents join at once (its least-squares estimate needs more blocks than unknowns).
+The shared layers know every old identity; agents of one type learned similar ones. So the
+old agents' own parameters (ID embeddings and selector logits, one vector each) are split
+into ``k`` clusters by k-medoids, and each cluster's medoid — a real agent's identity, which
+the frozen layers were trained with, not an average of several — becomes one option. No team
+label or type field is read: only the parameters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def medoids(vectors: dict[str, np.ndarray], k: int) -> list[str]:
+    """The ids of ``k`` medoids of ``vectors`` (PAM: greedy build, then swaps while the
+    total distance to the nearest medoid falls). Deterministic: ties go to the earlier id
+    in sorted order. ``k >= len(vectors)`` returns every id."""
+    if k < 1:
+        raise ValueError(f"k={k!r} is not allowed; it must be >= 1")
+    ids = sorted(vectors)
+    if k >= len(ids):
+        return ids
+    x = np.stack([np.asarray(vectors[i], dtype=np.float64).ravel() for i in ids])
+    dist = np.linalg.norm(x[:, None] - x[None, :], axis=-1)
+
+    def cost(chosen):
+        return dist[:, chosen].min(axis=1).sum()
+
+    chosen: list[int] = []
+    for _ in range(k):                    # build: each step the best next medoid
+        rest = [i for i in range(len(ids)) if i not in chosen]
+        chosen.append(min(rest, key=lambda i: (cost(chosen + [i]), i)))
+    improved = True
+    while improved:                       # swap: any medoid for any non-medoid
+        improved = False
+        best = cost(chosen)
+        for pos in range(k):
+            for cand in range(len(ids)):
+                if cand in chosen:
+                    continue
+                trial = chosen[:pos] + [cand] + chosen[pos + 1:]
+                if cost(trial) < best - 1e-12:
+                    chosen, best, improved = trial, cost(trial), True
+    return [ids[i] for i in sorted(chosen)]
