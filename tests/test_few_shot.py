@@ -158,13 +158,8 @@ def test_default_start_never_reads_the_team(ray_session):
             expected = {n: (p + dict(m["red_0"].named_parameters())[n]) / 2
                         for n, p in m["green_0"].named_parameters()}
             starts[team] = own_parameters(m, new)
-            first = algo.dynamic_agents.search.worn[new]       # the design's first draw
-            if first == "mean":
-                for n, p in starts[team].items():
-                    assert torch.allclose(p, expected[n]), n
-            else:                                              # a copy of that agent
-                assert all(torch.equal(p, own_parameters(m, first)[n])
-                           for n, p in starts[team].items())
+            for n, p in starts[team].items():      # its start; the first draw comes
+                assert torch.allclose(p, expected[n]), n     # with the next iteration
             while algo.dynamic_agents.search is not None:
                 assert algo.dynamic_agents.nothing_trains()      # the newcomer is frozen
                 algo.train()

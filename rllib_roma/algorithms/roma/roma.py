@@ -729,6 +729,9 @@ class RoMA(Algorithm):
         # setup(), so that a checkpoint's state (set after setup) is not applied twice.
         for change in self.dynamic_agents.due_schedule():
             self._apply_roster_change(change)
+        start = self.dynamic_agents.pending_start()     # a parallel search's first options
+        if start is not None:
+            self._apply_roster_change(start)
         overlap = cfg.overlaps_sampling and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = self._sampler.next_cycle(overlap)

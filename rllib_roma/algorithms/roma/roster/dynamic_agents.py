@@ -128,6 +128,7 @@ class DynamicAgents:
         # "search" start (`parallel_start_search.py`, `start_search.py`): who wears which
         # option, returns seen.
         self.search: ParallelStartSearch | StartSearch | None = None
+        self.pending_restart: dict[str, list[str]] = {}   # first options, not yet applied
         self._skip_search_returns = False
 
     # ------------------------------------------------------------------ queries
@@ -191,14 +192,14 @@ class DynamicAgents:
         new = [a for a in ids if a not in self.modules]
         returning = [a for a in ids if a not in new]
         reference = self.init_reference(team) if new else []
-        restart = self._start_few_shot(new, reference) if new else {}
+        if new:
+            self._start_few_shot(new, reference)
         self.roster = trial
         for aid in ids:
             self.absent_since.pop(aid, None)
         return RosterChange(
             members=self.members, mid_episode=mid_episode, new_agents=new,
-            start_from=reference, restart=restart, freeze=bool(new),
-            trainable=self.trainable_now(),
+            start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
 
     def adopt(self, agent_ids, source: str = "env") -> RosterChange | None:
@@ -218,20 +219,19 @@ class DynamicAgents:
             return None
         new = [a for a in ids if a not in self.modules]
         returning = [a for a in ids if a not in new]
-        reference, restart = [], {}
+        reference = []
         if new:
             teams = {self.roster.team_of[a] for a in new}
             # The start never reads the team unless new_agent_init="team_mean" says so.
             reference = self.init_reference(teams.pop()) if len(teams) == 1 else \
                 self.init_reference(None)
-            restart = self._start_few_shot(new, reference)
+            self._start_few_shot(new, reference)
         self.roster.members.update(ids)
         for aid in ids:
             self.absent_since.pop(aid, None)
         return RosterChange(
             members=self.members if self.can_change_roster else None, new_agents=new,
-            start_from=reference, restart=restart, freeze=bool(new),
-            trainable=self.trainable_now(),
+            start_from=reference, freeze=bool(new), trainable=self.trainable_now(),
             events=[self.event("join", ids, source, new=new, returning=returning)])
 
     def _check_can_change(self) -> None:
@@ -242,22 +242,30 @@ class DynamicAgents:
                 "mid_episode=False) method, so RoMA cannot change its agent set; add one "
                 "(docs/custom_envs.md), or keep the team fixed")
 
-    def _start_few_shot(self, new: list[str], reference: list[str]) -> dict[str, list[str]]:
-        """Books the phase (and the start search); returns the restarts to apply with the
-        join (a parallel search's first options)."""
+    def _start_few_shot(self, new: list[str], reference: list[str]) -> None:
+        """Books the phase and the start search. A parallel search's first options are
+        applied at the next iteration's start (`pending_start`), so that right after the
+        join every newcomer wears its start, the mean of ``reference``."""
         cfg = self.config
-        applies = []
         if self._searches():
             if self.search is None:
                 old = [m for m in self.modules if m not in self.learning]
                 self.search = self._new_search(old, len(new))
-            applies = self.search.add_agents(new, mean_of=reference)
-            self._skip_if_mixed(applies)
+            for agent, option in self.search.add_agents(new, mean_of=reference):
+                self.pending_restart[agent] = list(reference) if option == MEAN else [option]
         self.modules += new
         self.learning = sorted(set(self.learning) | set(new))
         self.phase = "few_shot"
         self.phase_ends_at = self.episodes + cfg.few_shot_episodes
-        return {a: (list(reference) if o == MEAN else [o]) for a, o in applies}
+
+    def pending_start(self) -> RosterChange | None:
+        """The first options of a parallel search's new searchers (`RoMA.training_step`
+        applies them before it samples); None when there are none."""
+        if not self.pending_restart:
+            return None
+        restart, self.pending_restart = self.pending_restart, {}
+        self._skip_if_mixed(list(restart))
+        return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now())
 
     def _searches(self) -> bool:
         cfg = self.config
@@ -326,6 +334,8 @@ class DynamicAgents:
             applies = self.search.finish_now() if finish else self.search.step()
         restart = {agent: (self.search.mean_of[agent] if option == MEAN else [option])
                    for agent, option in applies}
+        for agent, _ in applies:              # what the search says now wins
+            self.pending_restart.pop(agent, None)
         self._skip_if_mixed(applies)
         event = None
         if self.search.done:
@@ -396,6 +406,7 @@ class DynamicAgents:
                 self.modules.remove(aid)
                 self.learning = [a for a in self.learning if a != aid]
                 del self.absent_since[aid]
+                self.pending_restart.pop(aid, None)
                 search = self._search_change(applies=self.search.forget(aid)) \
                     if self.search is not None else None
                 yield RosterChange(
@@ -483,7 +494,8 @@ class DynamicAgents:
                 "episodes": self.episodes, "phase": self.phase,
                 "phase_ends_at": self.phase_ends_at, "learning": list(self.learning),
                 "absent_since": dict(self.absent_since), "events": list(self.events),
-                "search": self.search.get_state() if self.search is not None else None}
+                "search": self.search.get_state() if self.search is not None else None,
+                "pending_restart": dict(self.pending_restart)}
 
     def check_state(self, state: dict[str, Any]) -> None:
         """A checkpoint's roster must fit this env (its slots); checked before a restore
@@ -510,6 +522,7 @@ class DynamicAgents:
         self.learning = list(state["learning"])
         self.absent_since = dict(state["absent_since"])
         self.events = list(state["events"])
+        self.pending_restart = dict(state.get("pending_restart") or {})
         search = state.get("search")
         self.search = None if search is None else (
             ParallelStartSearch if search.get("design") == "parallel" else StartSearch
