@@ -1,0 +1,187 @@
+"""Issue 30's probes and sweeps of the join levers, on the tuning seeds (never the report seeds).
+
+    python -m benchmarks.studies.join_probes --sizes 3g3r 8g8r --seeds 10 \
+        --variants parallel parallel_bound --cap 600
+    python -m benchmarks.studies.join_probes --sizes 3g3r --seeds 10 11 --cap 1500 \
+        --variants sweep --out benchmarks/results/transfer_sweep.json
+
+Each probe is one join run of the reproduction harness (`reproduce_runs.join_run`:
+the same pretrained 2g2r model, the same measure with references fixed at the join, the
+same hold rule) with a variant's `dynamic_agents` settings on top. The target is the
+seed's old-agent level × 0.9, as in `reproduce.py`. Per run it records episodes to target
+(reached and held), the worst old-agent drift over the curve, the final scores and the
+start search's decisions. ``chosen_own_team`` is a *diagnostic* that reads the team labels
+(which the method never does): the share of newcomers whose chosen option is an old agent
+of their own team. Results are merged run by run into ``--out`` (resumable: a finished
+(variant, size, seed) is skipped; a stopped run continues from its run checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import json
+from pathlib import Path
+
+from benchmarks.lib import RESULTS
+from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.workers import init_worker, set_env_defaults
+
+#: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
+VARIANTS = {
+    "parallel": ("few_shot", {}),
+    "sequential": ("few_shot", {"init_search_design": "sequential"}),
+    "parallel_bound": ("few_shot", {"newcomer_embedding_bound": "old_agents_range"}),
+    "sequential_bound": ("few_shot", {"init_search_design": "sequential",
+                                      "newcomer_embedding_bound": "old_agents_range"}),
+    "parallel_lr3e-3": ("few_shot", {"few_shot_lr": 3e-3}),
+    "parallel_bound_lr3e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                           "few_shot_lr": 3e-3}),
+}
+#: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
+#: parts that train in it (None: actor_lr / critic_lr = 1e-3, as in the paper-faithful row).
+for _method in ("matd3_attention", "maac"):
+    for _phase in (100, 250, 500, 1000):
+        VARIANTS[f"{_method}_phase{_phase}"] = (_method, {"few_shot_episodes": _phase})
+        VARIANTS[f"{_method}_phase{_phase}_lr3e-3"] = (
+            _method, {"few_shot_episodes": _phase, "few_shot_lr": 3e-3})
+#: ``--variants sweep``: every lever of every method, on the same seeds, one pick rule.
+SWEEP = ["parallel", "parallel_bound", "parallel_lr3e-3", "parallel_bound_lr3e-3",
+         *(v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_")))]
+#: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
+PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
+OUT = RESULTS / "join_probes.json"
+
+
+def team_of(agent_id: str) -> str:
+    return agent_id.rsplit("_", 1)[0]
+
+
+def summarize(run: dict) -> dict:
+    drifts = [p["old_agents_drift"] for p in run["curve"] if "old_agents_drift" in p]
+    (search, *_) = [e for e in run["events"] if e.get("event") == "init_search"] or [None]
+    out = {k: run[k] for k in ("episodes_to_target", "crossed_at", "held", "capped", "cap",
+                               "episodes", "target", "wall_seconds")}
+    out.update({"final_newcomer_score": run["final"]["newcomer_score"],
+                "final_team_score": run["final"]["team_score"],
+                "final_old_agents_drift": run["final"].get("old_agents_drift"),
+                "max_old_agents_drift": max(drifts) if drifts else None,
+                "search": None})
+    if search is not None:
+        chosen = search["chosen"]
+        own = [team_of(o) == team_of(a) for a, o in chosen.items() if o != "mean"]
+        out["search"] = {"decided_at_episode": search["episode"],
+                         "design": search.get("design", "sequential"),
+                         "options": search.get("options"), "chosen": chosen,
+                         "chosen_own_team": sum(own) / len(chosen) if chosen else None}
+    return out
+
+
+def picks(doc: dict) -> dict:
+    """One rule for every method, per size: the variant with the smallest median over its
+    seeds of episodes to target (reached and held; a run that did not reach counts at its
+    cap, and the median is then a lower bound), ties to the smaller median worst drift.
+    Only variants run on every seed any variant of that size ran on compete."""
+    import numpy as np
+
+    rows: dict = {}
+    for run in doc["runs"].values():
+        rows.setdefault((run["size"], run.get("method", "few_shot")), {}).setdefault(
+            run["variant"], []).append(run)
+    out: dict = {}
+    for (size, method), by_variant in sorted(rows.items()):
+        seeds = set().union(*({r["seed"] for r in runs} for runs in by_variant.values()))
+        table = {}
+        for variant, runs in by_variant.items():
+            if {r["seed"] for r in runs} != seeds:
+                continue
+            eps = [r["episodes_to_target"] if r["episodes_to_target"] is not None
+                   else r["cap"] for r in runs]
+            drift = [r["max_old_agents_drift"] for r in runs
+                     if r["max_old_agents_drift"] is not None]
+            table[variant] = {
+                "median_episodes_to_target": float(np.median(eps)),
+                "lower_bound": any(r["episodes_to_target"] is None for r in runs),
+                "reached_held": sum(r["episodes_to_target"] is not None for r in runs),
+                "seeds": sorted(seeds),
+                "median_max_old_agents_drift": float(np.median(drift)) if drift else None}
+        if not table:
+            continue
+        best = min(table, key=lambda v: (table[v]["median_episodes_to_target"],
+                                         table[v]["median_max_old_agents_drift"] or 0.0, v))
+        out.setdefault(size, {})[method] = {"pick": best, "variants": table,
+                                            "paper_faithful": PAPER_FAITHFUL.get(method)}
+    return out
+
+
+def merge(path: Path, update) -> dict:
+    """Read-merge-write under a lock (two probe processes may share ``path``)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        doc = json.loads(path.read_text()) if path.exists() else {"targets": {}, "runs": {}}
+        update(doc)
+        doc.update(base_metadata())
+        path.write_text(json.dumps(doc, indent=1))
+        return doc
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", nargs="+", default=["3g3r", "8g8r"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[10])
+    p.add_argument("--variants", nargs="+", default=["parallel", "parallel_bound"],
+                   choices=[*VARIANTS, "sweep"])
+    p.add_argument("--cap", type=int, default=600)
+    p.add_argument("--eval-every", type=int, default=50)
+    p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--confirm-episodes", type=int, default=200)
+    p.add_argument("--hold-episodes", type=int, default=200)
+    p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--checkpoint-minutes", type=float, default=10)
+    p.add_argument("--out", default=str(OUT))
+    args = p.parse_args(argv)
+    if "sweep" in args.variants:
+        args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
+    if any(s in (0, 1, 2) for s in args.seeds):
+        p.error("seeds 0, 1 and 2 are the report seeds; probe on tuning seeds (10, 11)")
+    set_env_defaults()
+    import ray
+
+    from benchmarks.reproduction.reproduce_runs import join_run, old_agent_level
+
+    init_worker()
+    out = Path(args.out)
+    for seed in args.seeds:
+        doc = merge(out, lambda d: None)
+        if str(seed) not in doc["targets"]:
+            level = old_agent_level(seed, args)["eval"]["newcomer_score"]
+            merge(out, lambda d, _l=level, _s=str(seed): d["targets"].__setitem__(
+                _s, {"old_agent_level": _l, "join_target": 0.9 * _l}))
+            doc = merge(out, lambda d: None)
+        target = doc["targets"][str(seed)]["join_target"]
+        for size in args.sizes:
+            for variant in args.variants:
+                key = f"{variant}/{size}/{seed}"
+                if key in merge(out, lambda d: None)["runs"]:
+                    continue
+                method, settings = VARIANTS[variant]
+                args.join_setting = [
+                    f"{method}:{k}={v if isinstance(v, str) else json.dumps(v)}"
+                    for k, v in settings.items()]
+                run = join_run(method, size, seed, target, args.cap, args)
+                row = {"variant": variant, "method": method, "settings": settings,
+                       "size": size,
+                       "seed": seed, **summarize(run),
+                       "curve": [{k: pt.get(k) for k in ("episodes", "newcomer_score",
+                                                         "team_score", "old_agents_drift")}
+                                 for pt in run["curve"]]}
+                merge(out, lambda d, _k=key, _r=row: (d["runs"].__setitem__(_k, _r),
+                                                       d.__setitem__("picks", picks(d))))
+                print(f"[probe {key}] {json.dumps({k: row[k] for k in row if k != 'curve'})}",
+                      flush=True)
+    ray.shutdown()
+
+
+if __name__ == "__main__":
+    main()
