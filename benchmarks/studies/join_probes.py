@@ -37,6 +37,9 @@ VARIANTS = {
     "parallel_lr3e-3": ("few_shot", {"few_shot_lr": 3e-3}),
     "parallel_bound_lr3e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-3}),
+    "parallel_lr1e-3": ("few_shot", {"few_shot_lr": 1e-3}),
+    "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                           "few_shot_lr": 1e-3}),
 }
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
 #: parts that train in it (None: actor_lr / critic_lr = 1e-3, as in the paper-faithful row).
@@ -47,6 +50,7 @@ for _method in ("matd3_attention", "maac"):
             _method, {"few_shot_episodes": _phase, "few_shot_lr": 3e-3})
 #: ``--variants sweep``: every lever of every method, on the same seeds, one pick rule.
 SWEEP = ["parallel", "parallel_bound", "parallel_lr3e-3", "parallel_bound_lr3e-3",
+         "parallel_lr1e-3", "parallel_bound_lr1e-3",
          *(v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_")))]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
 PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
