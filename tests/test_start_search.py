@@ -166,3 +166,34 @@ def test_medoids_find_planted_identity_clusters_without_labels():
     assert medoids(vectors, 10) == sorted(vectors)
     with pytest.raises(ValueError, match="k=0 is not allowed"):
         medoids(vectors, 0)
+
+
+def test_joins_before_any_search_episode_share_one_search_sized_for_all():
+    """A green join of 6 and a red join of 6 between two iterations make one parallel
+    search whose options fit 12 searchers (`max_options`), not 6: the fit stays
+    determined. Options beyond what fits are label-free medoids of the old identities."""
+    from types import SimpleNamespace
+
+    from rllib_roma.algorithms.roma.roster.dynamic_agents import DynamicAgents
+
+    cfg = SimpleNamespace(new_agent_init="search", init_search_design="parallel",
+                          init_search_total_episodes=100, few_shot_episodes=1000, seed=0,
+                          num_env_runners=0, num_envs_per_env_runner=4,
+                          get_rollout_fragment_length=lambda: 25)
+    dyn = DynamicAgents.__new__(DynamicAgents)
+    dyn.config, dyn.max_cycles = cfg, 25
+    dyn.modules, dyn.learning, dyn.search, dyn.pending_restart = \
+        ["green_0", "green_1", "red_0", "red_1"], [], None, {}
+    dyn.episodes, dyn._skip_search_returns = 0, False
+    vectors = {"green_0": np.zeros(4), "green_1": np.full(4, 0.1),
+               "red_0": np.full(4, 5.0), "red_1": np.full(4, 5.1)}
+    dyn.identity_vectors = lambda ids: {i: vectors[i] for i in ids}
+    greens = [f"green_{i}" for i in range(2, 8)]
+    reds = [f"red_{i}" for i in range(2, 8)]
+    dyn._start_few_shot(greens, ["green_0", "green_1", "red_0", "red_1"])
+    assert len(dyn.search.options) == 4                      # 6 searchers: 4 fit
+    dyn._start_few_shot(reds, ["green_0", "green_1", "red_0", "red_1"])
+    assert dyn.search.undecided() == greens + reds
+    assert len(dyn.search.options) == max_options(12, 25) == 2
+    assert {o.split("_")[0] for o in dyn.search.options} == {"green", "red"}  # 1 per cluster
+    assert set(dyn.pending_restart) == set(greens + reds)

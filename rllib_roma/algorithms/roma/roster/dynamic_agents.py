@@ -248,11 +248,18 @@ class DynamicAgents:
         join every newcomer wears its start, the mean of ``reference``."""
         cfg = self.config
         if self._searches():
-            if self.search is None:
+            joining = {a: list(reference) for a in new}
+            if self.search is None or self._search_unplayed():
+                # Options sized for every searcher: joins between two iterations (e.g. a
+                # green and a red join) make one search, as if they had been one join.
+                if self.search is not None:
+                    joining = {**{a: self.search.mean_of[a] for a in self.search.agents},
+                               **joining}
                 old = [m for m in self.modules if m not in self.learning]
-                self.search = self._new_search(old, len(new))
-            for agent, option in self.search.add_agents(new, mean_of=reference):
-                self.pending_restart[agent] = list(reference) if option == MEAN else [option]
+                self.search = self._new_search(old, len(joining))
+            for agent, refs in joining.items():
+                for a, option in self.search.add_agents([agent], mean_of=refs):
+                    self.pending_restart[a] = list(refs) if option == MEAN else [option]
         self.modules += new
         self.learning = sorted(set(self.learning) | set(new))
         self.phase = "few_shot"
@@ -266,6 +273,11 @@ class DynamicAgents:
         restart, self.pending_restart = self.pending_restart, {}
         self._skip_if_mixed(list(restart))
         return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now())
+
+    def _search_unplayed(self) -> bool:
+        """A parallel search that has not seen an episode yet (it can still be rebuilt)."""
+        return getattr(self.search, "design", None) == "parallel" and \
+            not self.search.blocks and not self.search.block
 
     def _searches(self) -> bool:
         cfg = self.config
