@@ -5,7 +5,11 @@ the parallel search's estimate on synthetic games with a planted best option."""
 import numpy as np
 import pytest
 
-from rllib_roma.algorithms.roma.roster.identity_clusters import medoids
+from rllib_roma.algorithms.roma.roster.identity_clusters import (
+    clustered_options,
+    medoids,
+    silhouette,
+)
 from rllib_roma.algorithms.roma.roster.parallel_start_search import (
     ParallelStartSearch,
     fit_own_effects,
@@ -185,15 +189,27 @@ def test_joins_before_any_search_episode_share_one_search_sized_for_all():
     dyn.modules, dyn.learning, dyn.search, dyn.pending_restart = \
         ["green_0", "green_1", "red_0", "red_1"], [], None, {}
     dyn.episodes, dyn._skip_search_returns = 0, False
-    vectors = {"green_0": np.zeros(4), "green_1": np.full(4, 0.1),
-               "red_0": np.full(4, 5.0), "red_1": np.full(4, 5.1)}
+    # Behaviour vectors with no clear groups (all equally far apart): no clustering.
+    old = list(dyn.modules)
+    vectors = {m: np.eye(4)[i] for i, m in enumerate(old)}
     dyn.identity_vectors = lambda ids: {i: vectors[i] for i in ids}
     greens = [f"green_{i}" for i in range(2, 8)]
     reds = [f"red_{i}" for i in range(2, 8)]
-    dyn._start_few_shot(greens, ["green_0", "green_1", "red_0", "red_1"])
-    assert len(dyn.search.options) == 4                      # 6 searchers: 4 fit
-    dyn._start_few_shot(reds, ["green_0", "green_1", "red_0", "red_1"])
+    dyn._start_few_shot(greens, old)
+    assert dyn.search.options == old                         # 6 searchers: 4 fit, no mean
+    dyn._start_few_shot(reds, old)
     assert dyn.search.undecided() == greens + reds
     assert len(dyn.search.options) == max_options(12, 25) == 2
-    assert {o.split("_")[0] for o in dyn.search.options} == {"green", "red"}  # 1 per cluster
     assert set(dyn.pending_restart) == set(greens + reds)
+
+
+def test_old_agents_that_act_in_clear_groups_give_one_option_per_group():
+    """Behaviour vectors in two tight groups (no labels): the options are one medoid per
+    group, even where every agent would fit; no clear groups: the mean and every agent."""
+    rng = np.random.default_rng(0)
+    grouped = {f"agent_{i}": np.full(6, 5.0 * (i % 2)) + rng.normal(0, 0.1, 6)
+               for i in range(4)}
+    picked = clustered_options(grouped, limit=11)
+    assert len(picked) == 2 and {int(p[-1]) % 2 for p in picked} == {0, 1}
+    assert clustered_options({f"agent_{i}": np.eye(4)[i] for i in range(4)}, 11) is None
+    assert silhouette(grouped, picked) > 0.9

@@ -83,6 +83,9 @@ from rllib_roma.algorithms.roma.roster.roster_sync import (
 from rllib_roma.core.schedule import split_by_applier
 
 logger = logging.getLogger(__name__)
+#: Reset observations the agents' behaviour is read on (`RoMA._identity_vectors`).
+IDENTITY_PROBE_RESETS = 64
+IDENTITY_PROBE_SEED = 7_000_000
 
 #: RoMA's named settings (and `MAACConfig`'s) in `roma_settings.py`: one table with each
 #: default, check and doc.
@@ -520,13 +523,31 @@ class RoMA(Algorithm):
                                             identity_vectors=self._identity_vectors)
 
     def _identity_vectors(self, module_ids) -> dict:
-        """Each agent's own parameters (ID embeddings, selector logits) as one float64
-        vector, from the first learner (all hold the same weights)."""
-        def read(learner, _ids=tuple(module_ids)):
-            return {m: np.concatenate([p.detach().double().cpu().numpy().ravel()
-                                       for _, p in sorted(learner.module[m].named_parameters())])
-                    for m in _ids}
-        result = next(iter(self.learner_group.foreach_learner(read)))
+        """Each agent's behaviour as one vector, for label-free option clusters: the
+        action probabilities of one observer wearing that agent's own parameters, on
+        `IDENTITY_PROBE_RESETS` reset observations of the probe env
+        (`RoMATorchLearner.identity_signatures`, first learner: all hold the same
+        weights). Behaviour, not the raw parameters: agents of one type need not have
+        nearby embeddings (pretrained 2g2r seeds 10/11: same-team and cross-team
+        embedding distances overlap), but they act alike."""
+        env = self.dynamic_agents.probe_env
+        module_ids = list(module_ids)
+        obs_rows, observer = [], None
+        for i in range(IDENTITY_PROBE_RESETS):
+            obs, _ = env.reset(seed=IDENTITY_PROBE_SEED + i)
+            if observer is None:
+                present = [m for m in module_ids if m in obs] or \
+                    [m for m in self.dynamic_agents.modules if m in obs]
+                if not present:
+                    raise RuntimeError("no agent with a module plays in the probe env's "
+                                       "reset; cannot read the agents' behaviour")
+                observer = present[0]
+            obs_rows.append(obs[observer])
+        tokens = np.stack([np.asarray(o["tokens"]) for o in obs_rows])
+        mask = np.stack([np.asarray(o["mask"]) for o in obs_rows])
+        result = next(iter(self.learner_group.foreach_learner(
+            lambda lrn, _c=tuple(module_ids), _o=observer, _t=tokens, _m=mask:
+            lrn.identity_signatures(_c, _o, _t, _m))))
         if not result.ok:
             raise result.get()
         return result.get()

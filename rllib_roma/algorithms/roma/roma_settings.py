@@ -173,10 +173,10 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "team_mean reads the team"),
     S("init_search_design", "parallel", one_of(INIT_SEARCH_DESIGNS), "search: parallel "
       "(every newcomer wears an option each iteration, a fresh random order per round, "
-      "and an additive least-squares fit of its own returns decides; the options are the "
-      "mean and every old agent, or label-free clusters of the old agents' identities when "
-      "that many would leave the fit undetermined) or sequential (one newcomer, one option "
-      "at a time)"),
+      "and an additive least-squares fit of its own returns decides; the options are one "
+      "medoid per group where the old agents act in clear groups (label-free, by "
+      "behaviour), else the mean and every old agent, or as many groups as keep the fit "
+      "determined) or sequential (one newcomer, one option at a time)"),
     S("init_search_total_episodes", 100, int_at_least(0), "parallel search: own episodes "
       "after which a newcomer is decided, however many joined"),
     S("init_search_episodes", 20, int_at_least(0), "sequential search: episodes each "

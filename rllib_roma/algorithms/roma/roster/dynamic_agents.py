@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
-from rllib_roma.algorithms.roma.roster.identity_clusters import medoids
+from rllib_roma.algorithms.roma.roster.identity_clusters import clustered_options, medoids
 from rllib_roma.algorithms.roma.roster.parallel_start_search import (
     ParallelStartSearch,
     max_options,
@@ -292,13 +292,20 @@ class DynamicAgents:
         if cfg.init_search_design == "sequential":
             return StartSearch(old, cfg.init_search_episodes)
         limit = max_options(num_new, self.search_blocks())
-        if len(old) + 1 <= limit:
-            options = [MEAN, *old]
-        else:                      # too many to fit: the medoids of the old identities
-            if self.identity_vectors is None:
+        # Old agents that act in clear groups: one option per group (its medoid), so
+        # each option gets more blocks; else the mean and every old agent where they fit,
+        # else the medoids of as many groups as fit.
+        vectors = self.identity_vectors(old) if self.identity_vectors is not None \
+            and len(old) > 2 else None
+        options = clustered_options(vectors, limit) if vectors is not None else None
+        if options is None:
+            if len(old) + 1 <= limit:
+                options = [MEAN, *old]
+            elif vectors is None:
                 raise RuntimeError("a parallel start search with more old agents than "
                                    "options needs identity_vectors (RoMA passes them)")
-            options = medoids(self.identity_vectors(old), limit)
+            else:
+                options = medoids(vectors, limit)
         return ParallelStartSearch(options, cfg.init_search_total_episodes,
                                    seed=cfg.seed or 0)
 

@@ -165,6 +165,34 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 if not any(p.requires_grad for _, p in self._optimizer_params(mid))]
 
     @torch.no_grad()
+    def identity_signatures(self, candidates, observer: str, tokens, mask) -> dict:
+        """Each candidate's behaviour as one vector: its policy's action probabilities
+        (Box: actions) when ``observer`` wears the candidate's own parameters, on the same
+        observations of ``observer`` (N, T, F tokens, (N, T) mask). ``observer``'s own
+        parameters are restored bitwise afterwards. For label-free option clusters
+        (`identity_clusters.py`)."""
+        m = self.module
+        own = dict(m[observer].named_parameters())
+        saved = {n: p.clone() for n, p in own.items()}
+        device = next(m.shared.parameters()).device
+        tok = torch.as_tensor(tokens, dtype=torch.float32, device=device)
+        msk = torch.as_tensor(mask, device=device) > 0.5
+        slot = torch.full((len(tok),), m.slot_of(observer), dtype=torch.long, device=device)
+        out = {}
+        try:
+            for candidate in candidates:
+                theirs = dict(m[candidate].named_parameters())
+                for n, p in own.items():
+                    p.copy_(theirs[n])
+                act = m.policy_actions(tok, msk, slot) if m.cfg.get("continuous", False) \
+                    else m.policy_logits(tok, msk, slot).exp()
+                out[candidate] = act.double().cpu().numpy().ravel()
+        finally:
+            for n, p in own.items():
+                p.copy_(saved[n])
+        return out
+
+    @torch.no_grad()
     def init_agent_modules(self, agent_ids, reference_ids) -> None:
         """New agents' own parameters (online and target) := the mean of the
         ``reference_ids`` agents' (the caller picks them: all agents, or teammates).
