@@ -398,3 +398,24 @@ def test_the_embedding_bound_needs_id_embeddings():
                                          "allowed with use_id_embedding=False"):
         config(newcomer_embedding_bound="old_agents_range").training(
             use_id_embedding=False).validate()
+
+
+def test_behaviour_signatures_restore_the_observer_bitwise(ray_session):
+    """The behaviour vectors that cluster the old agents (label-free options of the
+    parallel search): one per agent, of the observer's action probabilities, and the
+    observer wears its own parameters again, bitwise, afterwards."""
+    algo = config({**FH, "num_green": 2, "num_red": 2}).build_algo()
+    try:
+        m = local_learner(algo).module
+        ids = ["green_0", "green_1", "red_0", "red_1"]
+        before = {mid: own_parameters(m, mid) for mid in ids}
+        vectors = algo._identity_vectors(ids)
+        assert sorted(vectors) == ids
+        probs = vectors["green_0"].reshape(-1, m.cfg["num_actions"])
+        assert np.allclose(probs.sum(axis=1), 1.0)
+        assert any(not np.array_equal(vectors["green_0"], vectors[x]) for x in ids[1:])
+        for mid in ids:
+            assert all(torch.equal(p, before[mid][n])
+                       for n, p in own_parameters(m, mid).items()), mid
+    finally:
+        algo.stop()
