@@ -49,9 +49,11 @@ for _method in ("matd3_attention", "maac"):
         VARIANTS[f"{_method}_phase{_phase}_lr3e-3"] = (
             _method, {"few_shot_episodes": _phase, "few_shot_lr": 3e-3})
 #: ``--variants sweep``: every lever of every method, on the same seeds, one pick rule.
-SWEEP = ["parallel", "parallel_bound", "parallel_lr3e-3", "parallel_bound_lr3e-3",
-         "parallel_lr1e-3", "parallel_bound_lr1e-3",
-         *(v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_")))]
+#: The baselines first (their transfer was never tuned), the paper-faithful rows first.
+SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
+                 key=lambda v: ("phase1000" not in v, v)),
+         "parallel", "parallel_bound", "parallel_lr3e-3", "parallel_bound_lr3e-3",
+         "parallel_lr1e-3", "parallel_bound_lr1e-3"]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
 PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
 OUT = RESULTS / "join_probes.json"
