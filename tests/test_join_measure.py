@@ -126,3 +126,42 @@ def test_runs_with_other_join_settings_go_to_another_file(tmp_path):
     reproduce.Driver(args(None), path)                    # the same rules: continues
     with pytest.raises(SystemExit, match="holds runs measured with other settings"):
         reproduce.Driver(args(["few_shot:few_shot_lr=3e-3"]), path)
+
+
+def test_the_references_see_the_old_agents_as_before_the_join():
+    """references_at_join measures with the pre-join weights of every old module and puts
+    the join's weights back afterwards, bitwise (a transfer re-initialises encoders)."""
+    import torch
+
+    class FakeModule(dict):
+        def keys(self):
+            return list(super().keys())
+
+    lin = {m: torch.nn.Linear(2, 2) for m in ("green_0", "green_2")}
+    module = FakeModule(lin)
+    algo = SimpleNamespace(learner_group=SimpleNamespace(
+        _learner=SimpleNamespace(module=module)))
+    before = reproduce_runs.module_states(algo)
+    with torch.no_grad():
+        lin["green_0"].weight.add_(1.0)                  # the join's re-initialisation
+    after = reproduce_runs.module_states(algo)
+    seen = {}
+
+    class FakeMeasure:
+        def __init__(self, algo, size, newcomers):
+            pass
+
+        def fix_references(self, *runs):
+            seen["w"] = lin["green_0"].weight.clone()
+            return {"ok": True}
+
+    args = SimpleNamespace(eval_episodes=1, confirm_episodes=1)
+    original = reproduce_runs.Measure
+    reproduce_runs.Measure = FakeMeasure
+    try:
+        assert reproduce_runs.references_at_join(algo, "3g3r", ["green_2"],
+                                                 {"green_0": before["green_0"]}, args)
+    finally:
+        reproduce_runs.Measure = original
+    assert torch.equal(seen["w"], before["green_0"]["weight"])     # measured pre-join
+    assert torch.equal(lin["green_0"].weight, after["green_0"]["weight"])   # restored

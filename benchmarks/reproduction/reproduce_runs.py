@@ -197,6 +197,33 @@ def old_agent_level(seed: int, args) -> dict:
         algo.stop()
 
 
+def module_states(algo) -> dict:
+    """A copy of every module's weights on the (local) learner."""
+    module = algo.learner_group._learner.module
+    return {m: {k: v.clone() for k, v in module[m].state_dict().items()}
+            for m in module.keys()}
+
+
+def references_at_join(algo, size: str, newcomers, old_weights: dict, args) -> dict:
+    """R_rand and R_scripted fixed at the join: the newcomers' tokens carry their start,
+    and the old agents (and shared layers) are as they were *before* the join. For RoMA
+    that is what they are at the join anyway (nothing old changes); the baselines'
+    transfer re-initialises every agent's encoders at the join (`transfer_on_join.py`),
+    and references measured with that broken team would let the team's recovery alone
+    lift the newcomer score above 1."""
+    module = algo.learner_group._learner.module
+    now = module_states(algo)
+    try:
+        for m, state in old_weights.items():
+            module[m].load_state_dict(state)
+        return Measure(algo, size, newcomers).fix_references(
+            (args.eval_episodes, EVAL_SEED), (args.confirm_episodes, CONFIRM_SEED))
+    finally:
+        for m, state in now.items():
+            if m in old_weights:
+                module[m].load_state_dict(state)
+
+
 def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
     model, dynamic = JOIN_METHODS[method]
     overrides = join_settings(method, getattr(args, "join_setting", None))
@@ -222,13 +249,14 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             algo = pretrained(model, seed, args.num_envs, dynamic,
                               training={"checkpoint_replay": True})
             before = frozen_digest(algo, ())
+            old_weights = module_states(algo)
             algo.add_agents("green", g - FH_2G2R["num_green"])
             algo.add_agents("red", r - FH_2G2R["num_red"])
         loop = {"newcomers": newcomers_of(algo), "frozen_digest_before": before,
                 "pretrained_model": None if model is None else model_file(model, seed)}
         if model is not None:                    # at the join, before any training
-            loop["references"] = Measure(algo, size, loop["newcomers"]).fix_references(
-                (args.eval_episodes, EVAL_SEED), (args.confirm_episodes, CONFIRM_SEED))
+            loop["references"] = references_at_join(algo, size, loop["newcomers"],
+                                                    old_weights, args)
     newcomers = loop["newcomers"]
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),
