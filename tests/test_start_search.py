@@ -213,3 +213,17 @@ def test_old_agents_that_act_in_clear_groups_give_one_option_per_group():
     assert len(picked) == 2 and {int(p[-1]) % 2 for p in picked} == {0, 1}
     assert clustered_options({f"agent_{i}": np.eye(4)[i] for i in range(4)}, 11) is None
     assert silhouette(grouped, picked) > 0.9
+
+
+def test_an_option_removed_after_it_was_worn_still_explains_its_blocks():
+    """Found by the churn soak: a decision after an option's module went (and was worn in
+    earlier blocks) must not fail; the removed option is never chosen."""
+    s = ParallelStartSearch([MEAN, "g0", "r0"], total_episodes=100, seed=0)
+    worn = dict(s.add_agents(["new_0"], mean_of=["g0", "r0"]))
+    for _ in range(3):
+        s.record_episode({"new_0": {MEAN: 0.0, "g0": 5.0, "r0": 1.0}[worn["new_0"]]})
+        worn.update(s.step())
+    s.forget("g0")
+    ((agent, option),) = s.leave("new_0")
+    assert agent == "new_0" and option in (MEAN, "r0")
+    assert set(s.estimates["new_0"]) == {MEAN, "r0"}

@@ -233,7 +233,9 @@ def fit_own_effects(blocks, agent: str, options, chosen=None,
         return out
     y = np.array([np.mean(b["returns"][agent]) for b in rows])
     own = [b["worn"][agent] for b in rows]
-    levels = [o for o in options if o in own]
+    # Options removed since (their module went) still explain the blocks they were worn
+    # in; only today's options are reported.
+    levels = [o for o in options if o in own] + sorted(set(own) - set(options))
     others = sorted({a for b in rows for a in b["worn"] if a != agent})
 
     def level(b, a):
@@ -254,5 +256,6 @@ def fit_own_effects(blocks, agent: str, options, chosen=None,
     # Centre on the blocks played: the fitted return had every block worn option o.
     base = float(np.mean(y)) - float(np.mean([effect[o] for o in own]))
     for o in levels:
-        out[o] = base + effect[o]
+        if o in out:
+            out[o] = base + effect[o]
     return out
