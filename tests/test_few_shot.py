@@ -419,3 +419,28 @@ def test_behaviour_signatures_restore_the_observer_bitwise(ray_session):
                        for n, p in own_parameters(m, mid).items()), mid
     finally:
         algo.stop()
+
+
+def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_session):
+    """Its episodes act greedily (an option's returns differ by the options, not by
+    exploration noise); after the decision the runners explore again."""
+    algo = config(init_search_total_episodes=12).build_algo()
+    try:
+        runner = algo.env_runner_group.local_env_runner
+        algo.add_agents("green")
+        algo.train()                                   # the first options, then a block
+        assert algo.dynamic_agents.search is not None
+        assert runner.module.search_acts_greedily is True
+        while algo.dynamic_agents.search is not None:
+            algo.train()
+        assert runner.module.search_acts_greedily is False
+    finally:
+        algo.stop()
+    explore = config(init_search_total_episodes=12, init_search_explore=True).build_algo()
+    try:
+        explore.add_agents("green")
+        explore.train()
+        module = explore.env_runner_group.local_env_runner.module
+        assert not getattr(module, "search_acts_greedily", False)
+    finally:
+        explore.stop()

@@ -88,6 +88,7 @@ class RosterChange:
     new_agents: list[str] = field(default_factory=list)
     start_from: list[str] = field(default_factory=list)
     restart: dict[str, list[str]] = field(default_factory=dict)
+    explore: bool | None = None          # runners' exploration on/off (None: unchanged)
     freeze: bool = False
     trainable: list[str] | None = None
     remove_modules: list[str] = field(default_factory=list)
@@ -162,8 +163,10 @@ class DynamicAgents:
         return self.trainable_agents() if self.phase == "few_shot" else None
 
     def freeze_change(self) -> RosterChange:
-        """The current trainable set, to apply again (e.g. after a restore)."""
-        return RosterChange(freeze=True, trainable=self.trainable_now())
+        """The current trainable set (and a greedy search's exploration), to apply again
+        (e.g. after a restore)."""
+        return RosterChange(freeze=True, trainable=self.trainable_now(),
+                            explore=False if self._search_acts_greedily() else None)
 
     def roster_change(self) -> RosterChange:
         """The current roster, for envs that must be told again (e.g. after a restore)."""
@@ -272,7 +275,12 @@ class DynamicAgents:
             return None
         restart, self.pending_restart = self.pending_restart, {}
         self._skip_if_mixed(list(restart))
-        return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now())
+        return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now(),
+                            explore=False if self._search_acts_greedily() else None)
+
+    def _search_acts_greedily(self) -> bool:
+        return getattr(self.search, "design", None) == "parallel" and \
+            not self.config.init_search_explore
 
     def _search_unplayed(self) -> bool:
         """A parallel search that has not seen an episode yet (it can still be rebuilt)."""
@@ -301,6 +309,8 @@ class DynamicAgents:
         if options is None:
             if len(old) + 1 <= limit:
                 options = [MEAN, *old]
+            elif len(old) <= limit:
+                options = list(old)
             elif vectors is None:
                 raise RuntimeError("a parallel start search with more old agents than "
                                    "options needs identity_vectors (RoMA passes them)")
@@ -356,8 +366,9 @@ class DynamicAgents:
         for agent, _ in applies:              # what the search says now wins
             self.pending_restart.pop(agent, None)
         self._skip_if_mixed(applies)
-        event = None
+        event, explore = None, None
         if self.search.done:
+            explore = True if self._search_acts_greedily() else None
             event = self.event(
                 "init_search", list(self.search.chosen), "search",
                 chosen=dict(self.search.chosen), returns=self.search.summary(),
@@ -367,7 +378,7 @@ class DynamicAgents:
             return None
         # An agent that has chosen trains from now on.
         return RosterChange(restart=restart, freeze=bool(applies),
-                            trainable=self.trainable_now(),
+                            trainable=self.trainable_now(), explore=explore,
                             events=[event] if event is not None else [])
 
     def nothing_trains(self) -> bool:

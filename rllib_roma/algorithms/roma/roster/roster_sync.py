@@ -65,18 +65,23 @@ def apply_to_learners(learner_group, change: RosterChange, specs: dict, lr,
 
 
 def apply_to_runners(runner_groups, module_specs: dict, weights, members,
-                     mid_episode: bool) -> None:
-    """The one call per env runner of every group: new modules, weights, roster."""
-    if not (module_specs or weights is not None or members is not None):
+                     mid_episode: bool, explore: bool | None = None) -> None:
+    """The one call per env runner of every group: new modules, weights, roster, and
+    whether exploration is on (a parallel start search acts greedily; None: unchanged)."""
+    if not (module_specs or weights is not None or members is not None
+            or explore is not None):
         return
     for group in runner_groups:
         group.foreach_env_runner(
             lambda runner, _m=module_specs, _w=weights, _r=members,
-            _mid=mid_episode: _change_on_runner(runner, _m, _w, _r, _mid))
+            _mid=mid_episode, _e=explore: _change_on_runner(runner, _m, _w, _r, _mid, _e))
 
 
-def _change_on_runner(runner, module_specs, weights, members, mid_episode) -> None:
+def _change_on_runner(runner, module_specs, weights, members, mid_episode,
+                      explore=None) -> None:
     """The one call per env runner (runs on the runner)."""
+    if explore is not None:
+        runner.module.search_acts_greedily = not explore
     for module_id, spec in module_specs.items():
         runner.module.add_module(module_id, spec.build())
     if weights is not None:           # no weights_seq_no: applied for sure

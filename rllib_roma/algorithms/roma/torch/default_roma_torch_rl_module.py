@@ -496,7 +496,9 @@ class RoMAMultiRLModule(MultiRLModule):
         return self._act(batch, explore=False, t=None)
 
     def _forward_exploration(self, batch, t=None, **kwargs):
-        return self._act(batch, explore=True, t=t)
+        # A parallel start search plays its episodes greedily (`roster_sync`).
+        explore = not getattr(self, "search_acts_greedily", False)
+        return self._act(batch, explore=explore, t=t)
 
     def _forward_train(self, batch, **kwargs):
         # The learner calls the policy/critic methods above itself (joint losses).
