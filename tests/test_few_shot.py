@@ -422,9 +422,9 @@ def test_behaviour_signatures_restore_the_observer_bitwise(ray_session):
 
 
 def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_session):
-    """Its episodes act greedily (an option's returns differ by the options, not by
-    exploration noise); after the decision the runners explore again."""
-    algo = config(init_search_total_episodes=12).build_algo()
+    """With init_search_explore=False its episodes act greedily; after the decision the
+    runners explore again. The default explores."""
+    algo = config(init_search_total_episodes=12, init_search_explore=False).build_algo()
     try:
         runner = algo.env_runner_group.local_env_runner
         algo.add_agents("green")
@@ -436,7 +436,7 @@ def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_sessi
         assert runner.module.search_acts_greedily is False
     finally:
         algo.stop()
-    explore = config(init_search_total_episodes=12, init_search_explore=True).build_algo()
+    explore = config(init_search_total_episodes=12).build_algo()
     try:
         explore.add_agents("green")
         explore.train()

@@ -9,8 +9,9 @@ newcomer's choice on the first N blocks with the additive fit and with per-optio
 ``correct`` compares the choice with the option of the newcomer's own team — a diagnostic
 that reads the team labels, which the search never does. Also reports the episode-return
 spread and the fitted gap between the right and the wrong option (the signal-to-noise the
-search works with). Writes ``--out``: ``start_signal_explore.json`` (episodes exploring,
-as before ``init_search_explore`` existed) and ``start_signal.json`` (the greedy default).
+search works with). Writes ``--out``: ``start_signal.json`` (the default: the episodes
+explore) and, with ``--greedy --out benchmarks/results/start_signal_greedy.json``, the same
+with greedy search episodes.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=10)
     p.add_argument("--size", default="8g8r")
     p.add_argument("--episodes", type=int, default=400)
-    p.add_argument("--explore", action="store_true",
-                   help="init_search_explore=True: the search's episodes explore")
+    p.add_argument("--greedy", action="store_true",
+                   help="init_search_explore=False: the search's episodes act greedily")
     p.add_argument("--out", default=str(RESULTS / "start_signal.json"))
     args = p.parse_args(argv)
     set_env_defaults()
@@ -53,7 +54,7 @@ def main(argv=None):
     algo = pretrained("RoMA", args.seed, 4, {"adaptation_mode": "few_shot",
                                              "few_shot_episodes": 10 * args.episodes,
                                              "init_search_total_episodes": args.episodes,
-                                             "init_search_explore": args.explore})
+                                             "init_search_explore": not args.greedy})
     try:
         algo.add_agents("green", g - 2)
         algo.add_agents("red", r - 2)
@@ -86,7 +87,7 @@ def main(argv=None):
                 "median_gap": float(np.median(gaps)) if gaps else None})
             print(rows[-1], flush=True)
     out = {**base_metadata(), "seed": args.seed, "size": args.size, "options": options,
-           "explore": args.explore,
+           "explore": not args.greedy,
            "episode_return_mean": float(np.mean(returns)),
            "episode_return_std": float(np.std(returns)), "rows": rows}
     Path(args.out).write_text(json.dumps(out, indent=1))

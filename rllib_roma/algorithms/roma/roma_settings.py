@@ -181,9 +181,10 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "after which a newcomer is decided, however many joined"),
     S("init_search_episodes", 20, int_at_least(0), "sequential search: episodes each "
       "option is worn"),
-    S("init_search_explore", False, BOOL, "parallel search: its episodes explore "
-      "(ε-greedy around the policy's samples) rather than act greedily; greedy, an "
-      "option's return differs by the options, not by exploration noise"),
+    S("init_search_explore", True, BOOL, "parallel search: its episodes explore "
+      "(ε-greedy around the policy's samples) as training does; False: they act greedily "
+      "(measured at 8g8r: no gain, the spread of returns is the placements', "
+      "benchmarks/results/start_signal_greedy.json)"),
     S("few_shot_lr", 1e-2, optional(number_above(0), "actor_lr / critic_lr"),
       "learning rate of the joining agents' own parameters in the phase"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
