@@ -345,7 +345,21 @@ class TeamParticleEnv(ParallelEnv):
         same episode count, whatever seed it is given."""
         self._resume = dict(state)
 
+    def fix_reset_seed(self, seed: int | None) -> None:
+        """Every reset from now on starts from ``seed`` (the same placements each episode),
+        until ``None`` puts back the env's own random stream where it was. RoMA's parallel
+        start search uses it for common random numbers: its blocks then differ by the
+        options worn, not by where agents and homes were placed."""
+        if seed is not None and getattr(self, "_main_rng", None) is None:
+            self._main_rng = self.np_random
+        if seed is None and getattr(self, "_main_rng", None) is not None:
+            self.np_random, self._main_rng = self._main_rng, None
+        self._fixed_reset_seed = seed
+
     def reset(self, seed: int | None = None, options: dict | None = None):
+        fixed = getattr(self, "_fixed_reset_seed", None)
+        if fixed is not None and seed is None and self._resume is None:
+            self.np_random, _ = seeding.np_random(fixed)
         if self._resume is not None and self._resume["rng"] is not None:
             self.np_random, _ = seeding.np_random(0)
             self.np_random.bit_generator.state = self._resume["rng"]

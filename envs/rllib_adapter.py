@@ -103,6 +103,9 @@ class RLlibTeamEnv(RLlibParallelEnv):
         self.par_env.set_roster(members, mid_episode=mid_episode)
         self.agents = list(self.par_env.agents)
 
+    def fix_reset_seed(self, seed: int | None) -> None:
+        self.par_env.fix_reset_seed(seed)
+
     def resume_state(self) -> dict:
         return self.par_env.resume_state()
 

@@ -422,9 +422,9 @@ def test_behaviour_signatures_restore_the_observer_bitwise(ray_session):
 
 
 def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_session):
-    """With init_search_explore=False its episodes act greedily; after the decision the
-    runners explore again. The default explores."""
-    algo = config(init_search_total_episodes=12, init_search_explore=False).build_algo()
+    """By default its episodes act greedily (init_search_explore=False); after the
+    decision the runners explore again. init_search_explore=True explores throughout."""
+    algo = config(init_search_total_episodes=12).build_algo()
     try:
         runner = algo.env_runner_group.local_env_runner
         algo.add_agents("green")
@@ -436,7 +436,7 @@ def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_sessi
         assert runner.module.search_acts_greedily is False
     finally:
         algo.stop()
-    explore = config(init_search_total_episodes=12).build_algo()
+    explore = config(init_search_total_episodes=12, init_search_explore=True).build_algo()
     try:
         explore.add_agents("green")
         explore.train()
@@ -444,3 +444,36 @@ def test_the_parallel_search_plays_greedily_and_exploration_comes_back(ray_sessi
         assert not getattr(module, "search_acts_greedily", False)
     finally:
         explore.stop()
+
+
+def test_the_parallel_search_replays_common_seeds_and_releases_them(ray_session):
+    """Common random numbers: during the search every env copy resets from one fixed
+    seed (each block the same placements); at the decision the envs' own streams are
+    back where they were."""
+    algo = config(init_search_total_episodes=12).build_algo()
+    try:
+        runner = algo.env_runner_group.local_env_runner
+        envs = [sub.unwrapped.par_env for sub in runner.env.envs]
+        algo.add_agents("green")
+        algo.train()
+        seeds = [env._fixed_reset_seed for env in envs]
+        assert all(s is not None for s in seeds) and len(set(seeds)) == len(envs)
+        while algo.dynamic_agents.search is not None:
+            algo.train()
+        assert all(env._fixed_reset_seed is None for env in envs)
+        assert all(getattr(env, "_main_rng", None) is None for env in envs)
+    finally:
+        algo.stop()
+
+
+def test_fix_reset_seed_repeats_placements_and_restores_the_stream():
+    env = FindingHomeEnv(num_green=1, num_red=1, capacity=3)
+    env.reset(seed=1)
+    stream = env.np_random.bit_generator.state
+    env.fix_reset_seed(5)
+    env.reset()
+    first = env.state().copy()
+    env.reset()
+    assert np.array_equal(env.state(), first)                 # same placements again
+    env.fix_reset_seed(None)
+    assert env.np_random.bit_generator.state == stream        # own stream, untouched

@@ -34,6 +34,8 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=400)
     p.add_argument("--greedy", action="store_true",
                    help="init_search_explore=False: the search's episodes act greedily")
+    p.add_argument("--common-seeds", action="store_true",
+                   help="init_search_common_seeds=True: every block replays the same seeds")
     p.add_argument("--out", default=str(RESULTS / "start_signal.json"))
     args = p.parse_args(argv)
     set_env_defaults()
@@ -54,7 +56,8 @@ def main(argv=None):
     algo = pretrained("RoMA", args.seed, 4, {"adaptation_mode": "few_shot",
                                              "few_shot_episodes": 10 * args.episodes,
                                              "init_search_total_episodes": args.episodes,
-                                             "init_search_explore": not args.greedy})
+                                             "init_search_explore": not args.greedy,
+                                             "init_search_common_seeds": args.common_seeds})
     try:
         algo.add_agents("green", g - 2)
         algo.add_agents("red", r - 2)
@@ -87,7 +90,7 @@ def main(argv=None):
                 "median_gap": float(np.median(gaps)) if gaps else None})
             print(rows[-1], flush=True)
     out = {**base_metadata(), "seed": args.seed, "size": args.size, "options": options,
-           "explore": not args.greedy,
+           "explore": not args.greedy, "common_seeds": args.common_seeds,
            "episode_return_mean": float(np.mean(returns)),
            "episode_return_std": float(np.std(returns)), "rows": rows}
     Path(args.out).write_text(json.dumps(out, indent=1))

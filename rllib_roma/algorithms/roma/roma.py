@@ -214,6 +214,7 @@ class RoMAConfig(AlgorithmConfig):
         init_search_total_episodes: int = NotProvided,
         init_search_episodes: int = NotProvided,
         init_search_explore: bool = NotProvided,
+        init_search_common_seeds: bool = NotProvided,
         few_shot_lr: float | None = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
@@ -600,7 +601,8 @@ class RoMA(Algorithm):
         runner_specs = {aid: self._agent_spec(inference_only=True)
                         for aid in change.new_agents}
         apply_to_runners(self._runner_groups(), runner_specs, weights, change.members,
-                         change.mid_episode, explore=change.explore)
+                         change.mid_episode, explore=change.explore,
+                         reset_seed=change.reset_seed)
         for module_id in change.remove_modules:
             self.remove_module(module_id)
             # RLlib resets the runners' ongoing episodes on `Algorithm.remove_module`

@@ -181,10 +181,15 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "after which a newcomer is decided, however many joined"),
     S("init_search_episodes", 20, int_at_least(0), "sequential search: episodes each "
       "option is worn"),
-    S("init_search_explore", True, BOOL, "parallel search: its episodes explore "
-      "(ε-greedy around the policy's samples) as training does; False: they act greedily "
-      "(measured at 8g8r: no gain, the spread of returns is the placements', "
-      "benchmarks/results/start_signal_greedy.json)"),
+    S("init_search_explore", False, BOOL, "parallel search: its episodes explore "
+      "(ε-greedy around the policy's samples) as training does; False: they act "
+      "greedily, so that (with common seeds) a block's return is fixed by the options "
+      "worn"),
+    S("init_search_common_seeds", True, BOOL, "parallel search: every block replays the "
+      "same env reset seeds (envs with fix_reset_seed, e.g. the bundled ones), so blocks "
+      "differ by the options worn, not by the placements (8g8r, 100 episodes: 12/12 "
+      "newcomers right on seeds 10 and 11, against 8/12 and 8/12 without; "
+      "benchmarks/results/start_signal_*.json)"),
     S("few_shot_lr", 1e-2, optional(number_above(0), "actor_lr / critic_lr"),
       "learning rate of the joining agents' own parameters in the phase"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "

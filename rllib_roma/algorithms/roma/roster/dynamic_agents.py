@@ -57,6 +57,8 @@ from rllib_roma.core.roster import Roster
 from rllib_roma.core.schedule import ScheduleEntry, parse_schedule
 
 PHASES = ("train", "few_shot", "fine_tune")
+#: Base of the env reset seeds a parallel search's blocks replay (common random numbers).
+SEARCH_RESET_SEED = 90_000_000
 #: Replay rows with a joining agent needed before its few-shot updates use them: ten
 #: 25-step episodes, or fewer if learning starts earlier (`DynamicAgents.min_newcomer_rows`).
 MIN_NEWCOMER_ROWS = 250
@@ -89,6 +91,7 @@ class RosterChange:
     start_from: list[str] = field(default_factory=list)
     restart: dict[str, list[str]] = field(default_factory=dict)
     explore: bool | None = None          # runners' exploration on/off (None: unchanged)
+    reset_seed: int | bool | None = None  # envs' fixed reset seed; False: release
     freeze: bool = False
     trainable: list[str] | None = None
     remove_modules: list[str] = field(default_factory=list)
@@ -166,7 +169,8 @@ class DynamicAgents:
         """The current trainable set (and a greedy search's exploration), to apply again
         (e.g. after a restore)."""
         return RosterChange(freeze=True, trainable=self.trainable_now(),
-                            explore=False if self._search_acts_greedily() else None)
+                            explore=False if self._search_acts_greedily() else None,
+                            reset_seed=self._search_reset_seed())
 
     def roster_change(self) -> RosterChange:
         """The current roster, for envs that must be told again (e.g. after a restore)."""
@@ -276,7 +280,15 @@ class DynamicAgents:
         restart, self.pending_restart = self.pending_restart, {}
         self._skip_if_mixed(list(restart))
         return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now(),
-                            explore=False if self._search_acts_greedily() else None)
+                            explore=False if self._search_acts_greedily() else None,
+                            reset_seed=self._search_reset_seed())
+
+    def _search_reset_seed(self) -> int | None:
+        """The seed a parallel search's blocks replay (``init_search_common_seeds``)."""
+        if getattr(self.search, "design", None) == "parallel" and \
+                self.config.init_search_common_seeds:
+            return SEARCH_RESET_SEED + (self.config.seed or 0)
+        return None
 
     def _search_acts_greedily(self) -> bool:
         return getattr(self.search, "design", None) == "parallel" and \
@@ -366,9 +378,10 @@ class DynamicAgents:
         for agent, _ in applies:              # what the search says now wins
             self.pending_restart.pop(agent, None)
         self._skip_if_mixed(applies)
-        event, explore = None, None
+        event, explore, reset_seed = None, None, None
         if self.search.done:
             explore = True if self._search_acts_greedily() else None
+            reset_seed = False if self._search_reset_seed() is not None else None
             event = self.event(
                 "init_search", list(self.search.chosen), "search",
                 chosen=dict(self.search.chosen), returns=self.search.summary(),
@@ -379,6 +392,7 @@ class DynamicAgents:
         # An agent that has chosen trains from now on.
         return RosterChange(restart=restart, freeze=bool(applies),
                             trainable=self.trainable_now(), explore=explore,
+                            reset_seed=reset_seed,
                             events=[event] if event is not None else [])
 
     def nothing_trains(self) -> bool:

@@ -65,23 +65,32 @@ def apply_to_learners(learner_group, change: RosterChange, specs: dict, lr,
 
 
 def apply_to_runners(runner_groups, module_specs: dict, weights, members,
-                     mid_episode: bool, explore: bool | None = None) -> None:
-    """The one call per env runner of every group: new modules, weights, roster, and
-    whether exploration is on (a parallel start search acts greedily; None: unchanged)."""
+                     mid_episode: bool, explore: bool | None = None,
+                     reset_seed: int | bool | None = None) -> None:
+    """The one call per env runner of every group: new modules, weights, roster, whether
+    exploration is on (a parallel start search may act greedily; None: unchanged) and the
+    envs' fixed reset seeds (an int: env copy k of runner w resets from
+    ``reset_seed + 1000 w + k``; False: back to their own streams; None: unchanged)."""
     if not (module_specs or weights is not None or members is not None
-            or explore is not None):
+            or explore is not None or reset_seed is not None):
         return
     for group in runner_groups:
         group.foreach_env_runner(
             lambda runner, _m=module_specs, _w=weights, _r=members,
-            _mid=mid_episode, _e=explore: _change_on_runner(runner, _m, _w, _r, _mid, _e))
+            _mid=mid_episode, _e=explore, _s=reset_seed:
+            _change_on_runner(runner, _m, _w, _r, _mid, _e, _s))
 
 
 def _change_on_runner(runner, module_specs, weights, members, mid_episode,
-                      explore=None) -> None:
+                      explore=None, reset_seed=None) -> None:
     """The one call per env runner (runs on the runner)."""
     if explore is not None:
         runner.module.search_acts_greedily = not explore
+    if reset_seed is not None:
+        for k, env in enumerate(live_envs(runner)):
+            if callable(getattr(env, "fix_reset_seed", None)):
+                env.fix_reset_seed(None if reset_seed is False else
+                                   int(reset_seed) + 1000 * runner.worker_index + k)
     for module_id, spec in module_specs.items():
         runner.module.add_module(module_id, spec.build())
     if weights is not None:           # no weights_seq_no: applied for sure
