@@ -337,8 +337,14 @@ class TeamParticleEnv(ParallelEnv):
         `resume_from` applies it). An episode still running has no such state (its
         bodies are not kept): then it is that episode's own start, played again."""
         if self._rng_at_reset is not None and self._episode_running():
-            return {"rng": self._rng_at_reset, "episode": self._episode}
-        return {"rng": self.np_random.bit_generator.state, "episode": self._episode + 1}
+            out = {"rng": self._rng_at_reset, "episode": self._episode}
+        else:
+            out = {"rng": self.np_random.bit_generator.state, "episode": self._episode + 1}
+        fixed = getattr(self, "_fixed_reset_seed", None)
+        if fixed is not None:          # common seeds of a start search: they decide resets
+            out["fixed_reset_seed"] = fixed
+            out["main_rng"] = self._main_rng.bit_generator.state
+        return out
 
     def resume_from(self, state: dict) -> None:
         """The next ``reset()`` starts from ``state`` (`resume_state`): same random draws,
@@ -357,10 +363,18 @@ class TeamParticleEnv(ParallelEnv):
         self._fixed_reset_seed = seed
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        if self._resume is not None and self._resume.get("fixed_reset_seed") is not None:
+            # A checkpoint taken during common seeds: the fixed seed decides this reset,
+            # and the env's own stream (kept aside) is the checkpoint's.
+            main, _ = seeding.np_random(0)
+            main.bit_generator.state = self._resume["main_rng"]
+            self._main_rng, self._fixed_reset_seed = main, self._resume["fixed_reset_seed"]
+            self._episode = self._resume["episode"] - 1
+            self._resume = None
         fixed = getattr(self, "_fixed_reset_seed", None)
-        if fixed is not None and seed is None and self._resume is None:
+        if fixed is not None and self._resume is None:   # wins over a given seed too
             self.np_random, _ = seeding.np_random(fixed)
-        if self._resume is not None and self._resume["rng"] is not None:
+        elif self._resume is not None and self._resume["rng"] is not None:
             self.np_random, _ = seeding.np_random(0)
             self.np_random.bit_generator.state = self._resume["rng"]
             self._episode = self._resume["episode"] - 1

@@ -477,3 +477,21 @@ def test_fix_reset_seed_repeats_placements_and_restores_the_stream():
     assert np.array_equal(env.state(), first)                 # same placements again
     env.fix_reset_seed(None)
     assert env.np_random.bit_generator.state == stream        # own stream, untouched
+
+
+def test_fix_reset_seed_survives_a_resume_and_wins_over_a_given_seed():
+    """A checkpoint during common seeds: the restored env resets from the fixed seed (also
+    when RLlib's first reset passes a seed) and gets the env's own stream back after."""
+    env = FindingHomeEnv(num_green=1, num_red=1, capacity=3)
+    env.reset(seed=1)
+    env.fix_reset_seed(5)
+    env.reset()
+    placed = env.state().copy()
+    saved = env.resume_state()
+    stream = env._main_rng.bit_generator.state
+    fresh = FindingHomeEnv(num_green=1, num_red=1, capacity=3)
+    fresh.resume_from(saved)
+    fresh.reset(seed=123)
+    assert np.array_equal(fresh.state(), placed)
+    fresh.fix_reset_seed(None)
+    assert fresh.np_random.bit_generator.state == stream
