@@ -116,7 +116,7 @@ def test_ablations_build_and_train(ray_session, ablation):
     ({"num_blocks": 0}, "num_blocks=0"),
     ({"embedding_dim": 0}, "embedding_dim=0"),
     ({"train_batch_size_per_learner": 2048, "replay_capacity": 1000},
-     "train_batch_size_per_learner=2048 is larger than replay_capacity=1000"),
+     "train_batch_size_per_learner=2048 × 1 learner(s) is larger than replay_capacity=1000"),
     ({"tau": 0.0}, "tau=0.0"),
     ({"reward_mode": "shared"}, "reward_mode='shared'"),
     ({"hidden_dim": 7, "num_heads": 2}, "divisible by num_heads"),
@@ -136,7 +136,7 @@ def test_bad_config_values(training, needle):
     ({"tau": 0.0}, "tau=0.0"),
     ({"actor_lr": -1}, "actor_lr=-1"),
     ({"train_batch_size_per_learner": 2048, "replay_capacity": 1000},
-     "train_batch_size_per_learner=2048 is larger than replay_capacity=1000"),
+     "train_batch_size_per_learner=2048 × 1 learner(s) is larger than replay_capacity=1000"),
 ])
 def test_bad_shared_config_values_in_every_algorithm(algo, training, needle):
     with pytest.raises(ValueError) as err:

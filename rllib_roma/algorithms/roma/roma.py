@@ -409,10 +409,11 @@ class RoMAConfig(AlgorithmConfig):
                 f"samples while the learner updates); got num_env_runners="
                 f"{self.num_env_runners}: set .env_runners(num_env_runners=1) or "
                 "sample_while_learning=False")
-        if self.train_batch_size_per_learner > self.replay_capacity:
+        if self.total_train_batch_size > self.replay_capacity:
             raise ValueError(
-                f"train_batch_size_per_learner={self.train_batch_size_per_learner} is larger "
-                f"than replay_capacity={self.replay_capacity}; allowed: batch <= capacity")
+                f"train_batch_size_per_learner={self.train_batch_size_per_learner} × "
+                f"{max(self.num_learners, 1)} learner(s) is larger than replay_capacity="
+                f"{self.replay_capacity}; allowed: batch × learners <= capacity")
         classes = self.callbacks_class if isinstance(self.callbacks_class, list) else []
         if not classes or classes[0] is not DynamicAgentsCallback:
             raise ValueError(
@@ -771,9 +772,11 @@ class RoMA(Algorithm):
         lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME),
                                      default=0)
         for _ in range(cfg.critic_updates_per_cycle):
-            batch = self.replay.sample(cfg.train_batch_size_per_learner, rows)
+            # `train_batch_size_per_learner` rows for each learner: the learner group
+            # splits one batch among its learners (`TrainingData.shard`, ray 2.60).
+            batch = self.replay.sample(cfg.total_train_batch_size, rows)
             ma_batch = MultiAgentBatch({SHARED_MODULE_ID: SampleBatch(batch)},
-                                       env_steps=cfg.train_batch_size_per_learner)
+                                       env_steps=cfg.total_train_batch_size)
             with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
                 results = self.learner_group.update(
                     batch=ma_batch, timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: lifetime})

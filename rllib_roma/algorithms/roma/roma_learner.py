@@ -28,6 +28,10 @@ class RoMALearner(Learner):
         # overrides `compute_losses` as a whole, so this per-module hook is never used.
         raise NotImplementedError("RoMA computes one joint loss in compute_losses")
 
+    def share_first_learners_weights(self) -> None:
+        """With several learners: every module's weights := the first learner's (the torch
+        learner; a no-op with one)."""
+
     def change_agents(self, *, new_specs=None, start_from=(), restart=None, freeze=False,
                       trainable=None, lr=None):
         """Everything a roster change does on a learner, in one call (`roster_sync.py`).
@@ -44,6 +48,7 @@ class RoMALearner(Learner):
             self.add_module(module_id=module_id, module_spec=spec)
         if new_specs:
             self.start_join(list(new_specs), list(start_from))
+            self.share_first_learners_weights()       # random starts: one for all learners
         for module_id, source in restart.items():
             self.init_agent_modules([module_id], list(source))
         if freeze:

@@ -42,6 +42,7 @@ from rllib_roma.algorithms.roma.roma_learner import (
     TARGET_MEAN_KEY,
     RoMALearner,
 )
+from rllib_roma.algorithms.roma.torch import learner_sync
 
 NETWORKS = ("policy", "critic")
 
@@ -49,6 +50,42 @@ NETWORKS = ("policy", "critic")
 class RoMATorchLearner(RoMALearner, TorchLearner):
     #: Slots of the agents that learn in a few-shot phase (None: not in one).
     _few_shot_slots: torch.Tensor | None = None
+
+    # ------------------------------------------------------------------ several learners
+    @override(TorchLearner)
+    def _make_modules_ddp_if_necessary(self) -> None:
+        """No DDP wrapper (see `learner_sync.py`): the first learner's weights instead."""
+        self.share_first_learners_weights()
+
+    @override(TorchLearner)
+    def _uncompiled_update(self, batch, **kwargs):
+        """`TorchLearner._uncompiled_update` (ray 2.60) without its DDP ``no_sync``
+        contexts, which need DDP-wrapped modules (there are none: `learner_sync.py`)."""
+        self._compute_off_policyness(batch)
+        fwd_out = self.module.forward_train(batch)
+        loss_per_module = self.compute_losses(fwd_out=fwd_out, batch=batch)
+        gradients = self.compute_gradients(loss_per_module)
+        self.apply_gradients(self.postprocess_gradients(gradients))
+        return fwd_out, loss_per_module, {}
+
+    @override(RoMALearner)
+    def share_first_learners_weights(self) -> None:
+        learner_sync.broadcast_modules(self.module[m] for m in self.module.keys())
+
+    @override(TorchLearner)
+    def add_module(self, *, module_id, module_spec, config_overrides=None,
+                   new_should_module_be_updated=None):
+        """`Learner.add_module` and the device, as `TorchLearner.add_module` does (ray 2.60)
+        but without its DDP wrapper (`learner_sync.py`; its compile branches are moot:
+        RoMA refuses ``torch_compile_learner``); the new module starts from the first
+        learner's weights."""
+        spec = Learner.add_module(self, module_id=module_id, module_spec=module_spec,
+                                  config_overrides=config_overrides,
+                                  new_should_module_be_updated=new_should_module_be_updated)
+        self._module[module_id].to(self._device)
+        learner_sync.broadcast_modules([self._module[module_id]])
+        self._log_trainable_parameters()
+        return spec
 
     # ------------------------------------------------------------------ optimizers
     @override(Learner)
@@ -376,7 +413,19 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             gs = torch.autograd.grad(loss, [p for _, p in params], allow_unused=True)
             grads.update({ref: g for (ref, _), g in zip(params, gs, strict=True)
                           if g is not None})
+        if learner_sync.world_size() > 1:          # every network: the same set everywhere
+            grads = learner_sync.all_reduce_gradients(self._named_trainable(), grads)
         return grads
+
+    def _named_trainable(self):
+        """((module id, parameter name), param) of every parameter that may move now, named
+        alike on every learner (the order of `learner_sync.all_reduce_gradients`)."""
+        out = []
+        for module_id in self.module.keys():
+            names = {id(p): n for n, p in self.module[module_id].named_parameters()}
+            out += [((module_id, names[id(p)]), p)
+                    for _, p in self._optimizer_params(module_id) if p.requires_grad]
+        return out
 
     # ------------------------------------------------------------------ targets
     @override(Learner)
