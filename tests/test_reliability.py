@@ -132,3 +132,22 @@ def test_a_schedule_given_twice_is_refused_by_the_second_builder_call(order):
                                          r"\(env_config\['schedule'\] and "
                                          r"dynamic_agents\(agent_schedule=...\)\); give one"):
         second(cfg)
+
+
+@pytest.mark.parametrize("overlap", [True, False], ids=["sample_while_learning", "synchronous"])
+def test_a_remote_runners_error_in_sample_stops_the_run_with_its_message(ray_session, overlap):
+    """With a remote runner, RLlib's fault tolerance would log the error, restart the
+    runner and go on without its sample; the run stops with the runner's message."""
+    from rllib_roma.algorithms.roma.data.cycle_sampler import EnvRunnerSampleError
+
+    algo = config(_register("nan")).env_runners(num_env_runners=1).training(
+        sample_while_learning=overlap).build_algo()
+    try:
+        with pytest.raises(EnvRunnerSampleError,
+                           match=r"env runner 1 failed while sampling: ValueError: observation "
+                                 r"of agent 'green_0' holds NaN or inf \(tokens\(1, 2\)\)"):
+            algo.train()
+        assert len(algo.replay) == 0
+        assert algo.env_runner_group.num_remote_worker_restarts() == 0
+    finally:
+        algo.stop()
