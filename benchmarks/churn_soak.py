@@ -2,23 +2,31 @@
 going, with its invariants checked after every iteration.
 
     python -m benchmarks.churn_soak                    # 1000 episodes, 2 remote runners
+    python -m benchmarks.churn_soak --num-learners 2   # the same with 2 learners (DDP group)
     python -m benchmarks.churn_soak --episodes 100     # the short version (tests/)
 
 Churn: after every iteration, with probability ``--join-prob`` one agent joins a random
 team that has room (``mid_episode`` at random) and with ``--leave-prob`` a random member
 leaves (at once or at the next reset) — all through the Python API; the env's own
-``schedule`` adds more (joins at fixed episodes, and red_0, which the random leaves never
-touch, leaves at 60 % of the run); ``dropout_prob`` 0.2 takes agents offline inside the
-envs. Few-shot phases are short (``--few-shot-episodes``) so that joins land inside a
-running phase (overlapping phases), and a module absent ``--remove-after`` episodes is
-removed, so a slot that comes back later gets a new module and a new phase.
+``schedule`` adds more (two red joins at fixed episodes, and red_0, which the random leaves
+never touch, leaves at 60 % of the run); the envs start joins of their own (green
+arrivals, ``--arrival-prob`` per reset, which get their modules from the driver); and
+``dropout_prob`` 0.2 takes agents offline inside the envs. Random joins keep a free red
+slot for each schedule join still to come. Few-shot phases are short
+(``--few-shot-episodes``) so that joins land inside a running phase (overlapping
+phases), and a module absent ``--remove-after`` episodes is removed, so a slot that
+comes back later gets a new module and a new phase.
 
 Invariants, every iteration (a violation is recorded with its iteration, never skipped):
 
 * replay: each row added this iteration holds only agents that were members in one of
   the last three iterations (an episode spans at most two), no slot twice, and only
   finite numbers;
-* no NaN or inf in the losses or in any weight of the learner;
+* no NaN or inf in the losses or in any weight of any learner;
+* the freeze: every parameter that is frozen on a learner before an iteration and after it
+  is bitwise unchanged on that learner (a start search's undecided newcomers are left out:
+  the search sets their parameters to its options), on every learner; with several
+  learners, all hold the same weights;
 * every member has its module on every env runner, and every runner's ``env_config`` and
   live envs hold the driver's roster;
 * memory: the driver's and the runners' resident memory (RSS), reported per 100
@@ -48,6 +56,7 @@ from benchmarks.lib.workers import set_env_defaults
 
 TEAMS = ("green", "red")
 PROTECTED = "red_0"          # random leaves spare it; the schedule takes it out
+ARRIVAL_TEAM = "green"       # the envs' own arrivals
 #: ``--small-network``: the test suite's short soak checks the machinery, not learning.
 SMALL_NETWORK = dict(hidden_dim=8, embedding_dim=4, num_heads=2, policy_feature_dim=16,
                      value_feature_dim=8, block_hidden_dim=8)
@@ -72,14 +81,18 @@ def build_config(args):
             metrics_logger.log_value("dropouts", n, reduce="sum", clear_on_reduce=True)
 
     at = [int(args.episodes * f) for f in (0.1, 0.35, 0.6)]
-    schedule = [{"at_episode": at[0], "join": {"green": 1}},
+    schedule = [{"at_episode": at[0], "join": {"red": 1}},
                 {"at_episode": at[1], "join": {"red": 1}},
                 {"at_episode": at[2], "leave": [PROTECTED]}]
     return (RoMAConfig()
             .environment("finding_home", env_config={
                 "num_green": 2, "num_red": 2, "capacity": args.capacity,
-                "dropout_prob": args.dropout_prob, "schedule": schedule})
-            .env_runners(num_env_runners=args.num_env_runners, num_envs_per_env_runner=2)
+                "dropout_prob": args.dropout_prob, "schedule": schedule,
+                "arrival_prob": args.arrival_prob, "arrival_teams": [ARRIVAL_TEAM]})
+            .env_runners(num_env_runners=args.num_env_runners, num_envs_per_env_runner=2,
+                         num_cpus_per_env_runner=0.5 if args.num_learners > 1 else 1)
+            .learners(num_learners=args.num_learners,
+                      num_cpus_per_learner=0.5 if args.num_learners > 1 else "auto")
             .training(**SMALL_NETWORK if args.small_network else {},
                       replay_capacity=args.replay_capacity,
                       train_batch_size_per_learner=args.batch_size,
@@ -96,8 +109,10 @@ def random_change(algo, rng, args, counts) -> None:
     """At most one random join and one random leave, through the Python API."""
     dyn = algo.dynamic_agents
     if rng.random() < args.join_prob:
-        # Keep one free slot per team: the schedule's joins must always fit.
-        room = [t for t in TEAMS if dyn.team_counts()[t] < args.capacity - 1]
+        # Keep a free slot for each schedule join still to come: they must always fit.
+        room = [t for t in TEAMS if dyn.team_counts()[t] < args.capacity
+                - sum(e.get("join", {}).get(t, 0) for e in args.schedule
+                      if e["at_episode"] > dyn.episodes)]
         if room:
             team = str(rng.choice(room))
             before = dyn.phase == "few_shot"
@@ -116,11 +131,61 @@ def random_change(algo, rng, args, counts) -> None:
 
 
 # ---------------------------------------------------------------------------- checks
-def check_invariants(algo, recent_members, rows_before: int, updates_before: int,
-                     result: dict) -> list[str]:
-    """The invariants of the module docstring; returns the violations found."""
+def learner_digest(lrn) -> dict:
+    """On a learner: a sha1 of every parameter and buffer, the names of the optimizer
+    parameters that may not move now (frozen), those holding NaN or inf, and its update
+    count."""
+    import hashlib
+
     import torch
 
+    digest, frozen, nonfinite = {}, [], []
+    for mid in lrn.module.keys():
+        module = lrn.module[mid]
+        for name, t in module.state_dict().items():
+            t = t.detach().cpu()
+            digest[f"{mid}/{name}"] = hashlib.sha1(t.numpy().tobytes()).hexdigest()
+            if t.is_floating_point() and not torch.isfinite(t).all():
+                nonfinite.append(f"{mid}/{name}")
+        names = {id(p): n for n, p in module.named_parameters()}
+        frozen += [f"{mid}/{names[id(p)]}" for _, p in lrn._optimizer_params(mid)
+                   if not p.requires_grad]
+    return {"digest": digest, "frozen": frozen, "nonfinite": nonfinite,
+            "updates": int(lrn.module.shared.critic_update_count.item())}
+
+
+def learner_digests(algo) -> list[dict]:
+    """`learner_digest` of every learner (local or remote)."""
+    return [r.get() for r in
+            algo.learner_group.foreach_learner(learner_digest).result_or_errors]
+
+
+def freeze_violations(before: list[dict], after: list[dict], searching: set) -> list[str]:
+    """Frozen before and after on a learner, yet changed; NaN/inf; learners that differ."""
+    bad = []
+    for k, (b, a) in enumerate(zip(before, after, strict=True)):
+        kept = (set(b["frozen"]) & set(a["frozen"])) - {
+            n for n in b["frozen"] if n.split("/", 1)[0] in searching}
+        moved = sorted(n for n in kept if b["digest"].get(n) != a["digest"].get(n))
+        if moved:
+            bad.append(f"learner {k}: {len(moved)} frozen parameters moved, e.g. {moved[:3]}")
+        if a["nonfinite"]:
+            bad.append(f"learner {k}: weights {a['nonfinite'][:3]} hold NaN or inf")
+    if any(a["digest"] != after[0]["digest"] for a in after[1:]):
+        differ = sorted(n for n in after[0]["digest"]
+                        if any(a["digest"].get(n) != after[0]["digest"][n] for a in after[1:]))
+        bad.append(f"the learners' weights differ, e.g. {differ[:3]}")
+    return bad
+
+
+def searching_agents(algo) -> set:
+    search = algo.dynamic_agents.search
+    return set(search.undecided()) if search is not None else set()
+
+
+def check_invariants(algo, recent_members, rows_before: int, digests_before: list[dict],
+                     searching: set, result: dict) -> list[str]:
+    """The invariants of the module docstring; returns the violations found."""
     bad = []
     dyn = algo.dynamic_agents
     slot_index = algo.roma_model_config["slot_index"]
@@ -148,18 +213,15 @@ def check_invariants(algo, recent_members, rows_before: int, updates_before: int
     # A loss of NaN with no update in this iteration is RLlib's mean of an empty window
     # (replay filling, a start search running, no policy step); after an update it is
     # the learner's. A real NaN also reaches the weights, which are checked next.
-    updated = critic_updates(algo) > updates_before
+    after = learner_digests(algo)
+    updates = after[0]["updates"] - digests_before[0]["updates"]
     if critic is not None and (math.isinf(float(critic)) or
-                               (updated and math.isnan(float(critic)))):
-        bad.append(f"critic_loss is {critic} after {critic_updates(algo) - updates_before}"
-                   " updates")
+                               (updates and math.isnan(float(critic)))):
+        bad.append(f"critic_loss is {critic} after {updates} updates")
     if actor is not None and math.isinf(float(actor)):
         bad.append(f"actor_loss is {actor}")
-    module = algo.learner_group._learner.module
-    for mid in module.keys():
-        for name, p in module[mid].state_dict().items():
-            if p.is_floating_point() and not torch.isfinite(p).all():
-                bad.append(f"weight {mid}/{name} holds NaN or inf")
+    bad += freeze_violations(digests_before, after, searching)
+    result["_digests"] = after
     members = dyn.members
 
     def runner_view(r):
@@ -176,14 +238,14 @@ def check_invariants(algo, recent_members, rows_before: int, updates_before: int
             bad.append(f"runner {i + 1} has no module for members {missing}")
         if env_members is not None and env_members != members:   # None: the team sizes
             bad.append(f"runner {i + 1} env_config members {env_members} != {members}")
-        if any(e != members for e in envs):
-            bad.append(f"runner {i + 1} envs hold rosters {envs} != {members}")
+        # An env may hold more: agents it started itself (green arrivals) that the driver
+        # adopts once it hears of them, after their episode.
+        if any(set(members) - set(e) or any(not a.startswith(ARRIVAL_TEAM + "_")
+                                            for a in set(e) - set(members)) for e in envs):
+            bad.append(f"runner {i + 1} envs hold rosters {envs}; the driver's is {members} "
+                       f"(plus at most {ARRIVAL_TEAM} arrivals not adopted yet)")
     result["_runner_rss_mb"] = [v[3] for v in views]
     return bad
-
-
-def critic_updates(algo) -> int:
-    return int(algo.learner_group._learner.module.shared.critic_update_count.item())
 
 
 # ---------------------------------------------------------------------------- run
@@ -191,6 +253,7 @@ def soak(args) -> dict:
     import psutil
 
     algo_config, schedule = build_config(args)
+    args.schedule = schedule
     algo = algo_config.build_algo()
     rng = np.random.default_rng(args.seed)
     proc = psutil.Process()
@@ -201,12 +264,17 @@ def soak(args) -> dict:
     rows, violations = [], []
     t0 = time.perf_counter()
     try:
+        digests = learner_digests(algo)
         while algo.dynamic_agents.episodes < args.episodes:
-            before_rows, before_updates = algo.replay.num_added, critic_updates(algo)
+            before_rows, searching = algo.replay.num_added, searching_agents(algo)
             result = algo.train()
             dyn = algo.dynamic_agents
             recent.append(dyn.members)
-            bad = check_invariants(algo, list(recent), before_rows, before_updates, result)
+            searching |= searching_agents(algo)
+            bad = check_invariants(algo, list(recent), before_rows, digests, searching,
+                                   result)
+            result.pop("_digests")
+            counts["frozen_checks"] += int(any(d["frozen"] for d in digests))
             violations += [{"iteration": algo.training_iteration, "what": b} for b in bad]
             counts["dropouts"] += int(result["env_runners"].get("dropouts", 0) or 0)
             er = result["env_runners"]
@@ -229,6 +297,7 @@ def soak(args) -> dict:
                 print(f"[soak]   violation: {b}", flush=True)
             random_change(algo, rng, args, counts)
             recent.append(algo.dynamic_agents.members)
+            digests = learner_digests(algo)       # after the change: the next "before"
         events = algo.dynamic_agents.events
     finally:
         algo.stop()
@@ -236,6 +305,8 @@ def soak(args) -> dict:
     counts["few_shot_phases"] = sum(e["event"] == "join" and bool(e.get("new"))
                                     for e in events)
     counts["modules_removed"] = sum(e["event"] == "remove_module" for e in events)
+    counts["env_started_joins"] = sum(e["source"] == "env" and bool(e.get("new"))
+                                      for e in events)
     counts.pop("last", None)
     return {"rows": rows, "violations": violations, "counts": dict(counts),
             "schedule": schedule, "memory": memory_summary(rows, args.level_mb),
@@ -297,6 +368,10 @@ def parse_args(argv=None):
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-env-runners", type=int, default=2)
+    p.add_argument("--num-learners", type=int, default=0,
+                   help="0: the learner in the driver; 2: a DDP group of two")
+    p.add_argument("--arrival-prob", type=float, default=0.02,
+                   help="per env reset: a green agent the env starts on its own")
     p.add_argument("--capacity", type=int, default=4, help="slots per team")
     p.add_argument("--dropout-prob", type=float, default=0.2)
     p.add_argument("--join-prob", type=float, default=0.3, help="per iteration")
@@ -336,6 +411,8 @@ def main(argv=None, init_ray_here: bool = True) -> dict:
     print(f"[soak] {out['rows'][-1]['episodes']} episodes, {c.get('joins', 0)} joins "
           f"({c.get('overlapping_joins', 0)} inside a running few-shot phase), "
           f"{c.get('leaves', 0)} leaves, {c.get('schedule_changes', 0)} schedule changes, "
+          f"{c.get('env_started_joins', 0)} env-started joins, "
+          f"{c.get('frozen_checks', 0)} iterations with the freeze checked, "
           f"{c.get('dropouts', 0)} dropouts, {c.get('modules_removed', 0)} modules removed; "
           f"violations {len(out['violations'])}; driver RSS slope "
           f"{m['driver_slope_mb_per_100_episodes_second_half']} MB/100 episodes "

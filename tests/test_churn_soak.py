@@ -13,6 +13,7 @@ def test_short_churn_soak_keeps_every_invariant(ray_session, tmp_path):
     # joins inside running few-shot phases, module removals, slots rejoining anew.
     out = churn_soak.main(["--episodes", "100", "--small-network", "--batch-size", "64",
                            "--join-prob", "0.5", "--leave-prob", "0.4", "--remove-after", "8",
+                           "--arrival-prob", "0.1",
                            "--out", str(tmp_path / "soak.json")], init_ray_here=False)
     assert out["violations"] == []
     c = out["counts"]
@@ -22,6 +23,7 @@ def test_short_churn_soak_keeps_every_invariant(ray_session, tmp_path):
     assert c["dropouts"] > 0
     assert c["few_shot_phases"] >= 3 and c["overlapping_joins"] >= 1
     assert c["modules_removed"] >= 1
+    assert c["env_started_joins"] >= 1 and c["frozen_checks"] >= 3
     sizes = {r["num_agents"] for r in out["rows"]}
     assert len(sizes) >= 3                            # the roster really changed
     assert all(r["runner_rss_mb"] and len(r["runner_rss_mb"]) == 2 for r in out["rows"])

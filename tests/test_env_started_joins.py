@@ -146,8 +146,11 @@ def test_arrivals_on_two_remote_runners_become_modules_with_the_phase_frozen(ray
             after, _ = snapshot(lrn)
             if in_phase and algo.dynamic_agents.phase == "few_shot" and \
                     lrn.module.shared.critic_update_count > updates:   # it learned, and
-                assert SHARED_MODULE_ID not in changed(before, after)   # bitwise frozen
-                frozen_checked = True
+                moved = set(changed(before, after))
+                learning = set(algo.dynamic_agents.trainable_now() or ())
+                assert SHARED_MODULE_ID not in moved                    # bitwise frozen,
+                assert moved <= learning, moved - learning              # old agents too
+                frozen_checked |= bool(known - learning - {SHARED_MODULE_ID})
             for aid in new:        # its steps before its module existed: in its slot
                 slot = lrn.module.cfg["slot_index"][aid]
                 rows = algo.replay.rows_with_slots([slot])
