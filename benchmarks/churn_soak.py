@@ -20,8 +20,9 @@ comes back later gets a new module and a new phase.
 Invariants, every iteration (a violation is recorded with its iteration, never skipped):
 
 * replay: each row added this iteration holds only agents that were members in one of
-  the last three iterations (an episode spans at most two), no slot twice, and only
-  finite numbers;
+  the last three iterations (of the driver's roster, or of an env's: an env's own arrival
+  plays in its slot before the driver adopts it; an episode spans at most two), no slot
+  twice, and only finite numbers;
 * no NaN or inf in the losses or in any weight of any learner;
 * the freeze: every parameter that is frozen on a learner before an iteration and after it
   is bitwise unchanged on that learner (a start search's undecided newcomers are left out:
@@ -183,13 +184,26 @@ def searching_agents(algo) -> set:
     return set(search.undecided()) if search is not None else set()
 
 
+def runner_view(r):
+    """(modules, env_config members, each live env's roster, RSS MB) of a runner."""
+    import psutil
+    envs = [e.unwrapped.par_env.members for e in r.env.envs] if r.env else []
+    return (sorted(r.module.keys()), r.config.env_config.get("members"), envs,
+            psutil.Process().memory_info().rss / 2**20)
+
+
 def check_invariants(algo, recent_members, rows_before: int, digests_before: list[dict],
                      searching: set, result: dict) -> list[str]:
-    """The invariants of the module docstring; returns the violations found."""
+    """The invariants of the module docstring; returns the violations found.
+    ``recent_members``: the driver's last rosters and the envs' (an env's own arrival
+    plays, in its slot, before the driver adopts it)."""
     bad = []
     dyn = algo.dynamic_agents
     slot_index = algo.roma_model_config["slot_index"]
-    allowed = {slot_index[a] for members in recent_members for a in members}
+    views = algo.env_runner_group.foreach_env_runner(runner_view, local_env_runner=False)
+    result["_env_rosters"] = [e for v in views for e in v[2]]
+    allowed = {slot_index[a] for members in [*recent_members, *result["_env_rosters"]]
+               for a in members}
     new_rows = min(algo.replay.num_added - rows_before, len(algo.replay))
     if new_rows:
         data = algo.replay._data
@@ -223,14 +237,6 @@ def check_invariants(algo, recent_members, rows_before: int, digests_before: lis
     bad += freeze_violations(digests_before, after, searching)
     result["_digests"] = after
     members = dyn.members
-
-    def runner_view(r):
-        import psutil
-        envs = [e.unwrapped.par_env.members for e in r.env.envs] if r.env else []
-        return (sorted(r.module.keys()), r.config.env_config.get("members"), envs,
-                psutil.Process().memory_info().rss / 2**20)
-
-    views = algo.env_runner_group.foreach_env_runner(runner_view, local_env_runner=False)
     if len(views) != algo.config.num_env_runners:
         bad.append(f"{len(views)} of {algo.config.num_env_runners} env runners answered")
     for i, (mods, env_members, envs, _) in enumerate(views):
@@ -261,6 +267,7 @@ def soak(args) -> dict:
     # Two rosters per iteration (after training, after the random change): the last three
     # iterations, as the replay invariant says (an episode spans at most two).
     recent = collections.deque([algo.dynamic_agents.members], maxlen=6)
+    recent_envs = collections.deque(maxlen=3)   # the envs' rosters, last 3 iterations
     rows, violations = [], []
     t0 = time.perf_counter()
     try:
@@ -271,8 +278,9 @@ def soak(args) -> dict:
             dyn = algo.dynamic_agents
             recent.append(dyn.members)
             searching |= searching_agents(algo)
-            bad = check_invariants(algo, list(recent), before_rows, digests, searching,
-                                   result)
+            bad = check_invariants(algo, [*recent, *(r for it in recent_envs for r in it)],
+                                   before_rows, digests, searching, result)
+            recent_envs.append(result.pop("_env_rosters"))
             result.pop("_digests")
             counts["frozen_checks"] += int(any(d["frozen"] for d in digests))
             violations += [{"iteration": algo.training_iteration, "what": b} for b in bad]
