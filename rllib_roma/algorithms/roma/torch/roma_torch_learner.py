@@ -68,9 +68,13 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self.apply_gradients(self.postprocess_gradients(gradients))
         return fwd_out, loss_per_module, {}
 
+    #: Bytes this learner took part in broadcasting (`learner_sync`; 0 with one learner).
+    bytes_broadcast: int = 0
+
     @override(RoMALearner)
     def share_first_learners_weights(self) -> None:
-        learner_sync.broadcast_modules(self.module[m] for m in self.module.keys())
+        self.bytes_broadcast += learner_sync.broadcast_modules(
+            self.module[m] for m in self.module.keys())
 
     @override(TorchLearner)
     def add_module(self, *, module_id, module_spec, config_overrides=None,
@@ -83,7 +87,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                                   config_overrides=config_overrides,
                                   new_should_module_be_updated=new_should_module_be_updated)
         self._module[module_id].to(self._device)
-        learner_sync.broadcast_modules([self._module[module_id]])
+        self.bytes_broadcast += learner_sync.broadcast_modules([self._module[module_id]])
         self._log_trainable_parameters()
         return spec
 
