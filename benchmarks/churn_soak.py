@@ -378,7 +378,7 @@ def parse_args(argv=None):
     p.add_argument("--num-env-runners", type=int, default=2)
     p.add_argument("--num-learners", type=int, default=0,
                    help="0: the learner in the driver; 2: a DDP group of two")
-    p.add_argument("--arrival-prob", type=float, default=0.02,
+    p.add_argument("--arrival-prob", type=float, default=0.05,
                    help="per env reset: a green agent the env starts on its own")
     p.add_argument("--capacity", type=int, default=4, help="slots per team")
     p.add_argument("--dropout-prob", type=float, default=0.2)
