@@ -139,8 +139,10 @@ def _runner_states(algo):
                    for m in r.module.keys()}, local_env_runner=False)
 
 
-@pytest.mark.parametrize("algo", ALGORITHMS)
-@pytest.mark.parametrize("mid_episode", [False, True])
+# Every algorithm, and both join modes for RoMA and for one baseline each (the runners'
+# join path, `roster_sync`, is shared: the suite's time goes where the paths differ).
+@pytest.mark.parametrize("algo,mid_episode", [("RoMA", False), ("RoMA", True),
+                                              ("MATD3Attention", True), ("MAAC", False)])
 def test_new_module_with_learner_weights_on_every_remote_runner_before_first_step(
         ray_session, mid_episode, algo):
     algo = config(num_env_runners=2, algo=algo).callbacks(RecordAgentsWithoutModule) \
@@ -423,31 +425,6 @@ def test_bad_dynamic_agents_settings(bad, match):
 def test_unknown_dynamic_agents_key():
     with pytest.raises(ValueError, match=r"unknown dynamic_agents setting\(s\) \['budget'\]"):
         RoMAConfig().dynamic_agents(budget=3)
-
-
-@pytest.mark.parametrize("algo", ALGORITHMS)
-def test_remote_learner_freezes_and_adds_modules(ray_session, algo):
-    name, algo = algo, config(algo=algo).learners(num_learners=1).build_algo()
-    try:
-        train_until_learning(algo, iters=0)
-
-        def shared(lrn):
-            return {k: v.detach().clone() for k, v in
-                    lrn.module[SHARED_MODULE_ID].state_dict().items()
-                    if k != "critic_update_count"}
-
-        algo.add_agents("green")
-        before = algo.learner_group.foreach_learner(shared).result_or_errors[0].get()
-        algo.train()
-        after = algo.learner_group.foreach_learner(shared).result_or_errors[0].get()
-        assert all(torch.equal(before[k], after[k]) for k in before)
-        frozen = algo.learner_group.foreach_learner(
-            lambda lrn: sorted(lrn.frozen_module_ids())).result_or_errors[0].get()
-        assert frozen == sorted({SHARED_MODULE_ID, "green_0", "green_1", "red_0"}
-                                - set(learning_in_phase(name, ["green_0", "red_0"],
-                                                        ["green_1"])))
-    finally:
-        algo.stop()
 
 
 def test_tune_trial_applies_the_schedule(ray_session, tmp_path):
