@@ -3,6 +3,7 @@
     python -m benchmarks.throughput                       # 2g2r, 4g4r, 8g8r, 16g16r
     python -m benchmarks.throughput --sizes 2 8 --repeats 3
     PYTHONPATH=<other checkout>:. python -P -m benchmarks.throughput --out ...  # a baseline
+    python -m benchmarks.throughput --device cuda --sizes 2 8 16   # the learner on a GPU
 
 Per size (Finding Home, ``n`` green + ``n`` red, capacity max(8, n) — the env default 8 is
 what a README user gets at 2g2r), one process, ``--torch-threads`` (1) in the driver,
@@ -107,12 +108,15 @@ def ppo_config(n, num_envs):
                          policy_mapping_fn=lambda aid, ep, **kw: "shared"))
 
 
-def roma_config(n, num_envs, num_env_runners=None, token_encoder_dtype=None):
+def roma_config(n, num_envs, num_env_runners=None, token_encoder_dtype=None, device="cpu"):
     """RoMAConfig's defaults (None: its default; ``token_encoder_dtype`` is absent before
-    v0.5, so baseline runs leave it None)."""
+    v0.5, so baseline runs leave it None); ``device="cuda"``: the learner on one GPU
+    (``num_gpus_per_learner=1``; the env runners stay on the CPU)."""
     from rllib_roma import RoMAConfig
 
     cfg = RoMAConfig().environment("finding_home", env_config=env_config(n))
+    if device == "cuda":
+        cfg = cfg.learners(num_gpus_per_learner=1)
     if token_encoder_dtype is not None:
         cfg = cfg.training(token_encoder_dtype=token_encoder_dtype)
     if num_env_runners is not None:
@@ -148,16 +152,25 @@ def learner_costs(algo, repeats, reference=True):
 
     def rllib_update():
         actor = is_actor_step()
+        sync()
         t = time.perf_counter()
         learner_update(algo, rows)
+        sync()
         return actor, (time.perf_counter() - t) * 1e3
 
     params = [p for m in lrn.module.values() for p in m.parameters() if p.requires_grad]
     optim = torch.optim.Adam(params, lr=1e-3)
-    tensors = {k: torch.as_tensor(v) for k, v in rows.items()}
+    device = params[0].device
+    tensors = {k: torch.as_tensor(v).to(device) for k, v in rows.items()}
+
+    def sync():
+        """A GPU runs asynchronously: the clock stops when its work is done."""
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
 
     def reference_update():
         actor = is_actor_step()
+        sync()
         t = time.perf_counter()
         c = lrn._critic_pass(tensors)
         loss = c["loss"]
@@ -171,6 +184,7 @@ def learner_costs(algo, repeats, reference=True):
         shared.critic_update_count += 1
         if actor:
             lrn.update_targets(cfg.tau)
+        sync()
         return actor, (time.perf_counter() - t) * 1e3
 
     if not reference:
@@ -223,7 +237,8 @@ def measure(n, args):
                                                         args.token_encoder_dtype), args.steps,
                                             args.repeats)}
     for key, runners in (("full_training", None), ("full_training_in_driver", 0)):
-        algo = roma_config(n, args.num_envs, runners, args.token_encoder_dtype).training(
+        algo = roma_config(n, args.num_envs, runners, args.token_encoder_dtype,
+                           args.device).training(
             num_steps_sampled_before_learning_starts=1024).build_algo()
         try:
             while len(algo.replay) < 1024:
@@ -288,7 +303,10 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=1000, help="env steps per sampling measure")
     p.add_argument("--num-envs", type=int, default=None,
                    help="envs per env runner, RoMA and PPO alike (default: RoMAConfig's)")
-    p.add_argument("--out", default=str(RESULTS / "throughput.json"))
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu",
+                   help="where the learner runs (cuda: num_gpus_per_learner=1)")
+    p.add_argument("--out", help="default: benchmarks/results/throughput.json "
+                                 "(--device cuda: throughput_cuda.json)")
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads in the driver (learner); a README user gets torch's "
                         "default, one per core")
@@ -301,6 +319,8 @@ def main(argv=None):
     p.add_argument("--plot-only", action="store_true", help="redraw the PNG from --out")
     p.add_argument("--baseline", help="another run's JSON to draw beside (before/after)")
     args = p.parse_args(argv)
+    args.out = args.out or str(RESULTS / ("throughput_cuda.json" if args.device == "cuda"
+                                          else "throughput.json"))
     baseline = json.loads(Path(args.baseline).read_text()) if args.baseline else None
     if args.plot_only:
         return plot(json.loads(Path(args.out).read_text()), baseline)
@@ -316,10 +336,15 @@ def main(argv=None):
     from rllib_roma.ray_setup import init_ray
 
     torch.set_num_threads(args.torch_threads)
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: torch sees no CUDA device on this machine "
+                         f"(torch {torch.__version__}); run it where a GPU is, or use "
+                         "--device cpu")
     # 2 CPUs: the remote env runner of the overlapped run takes the second one.
     init_ray(num_cpus=2, logging_level="ERROR", log_to_driver=False)
     path = Path(args.out)
-    out = {**base_metadata(), "settings": vars(args), "sizes": {}}
+    out = {**base_metadata(), "settings": vars(args), "sizes": {},
+           "device": torch.cuda.get_device_name(0) if args.device == "cuda" else "cpu"}
     for n in args.sizes:
         out["sizes"][f"{n}g{n}r"] = measure(n, args)
         path.write_text(json.dumps(out, indent=1))
