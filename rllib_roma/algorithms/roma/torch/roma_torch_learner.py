@@ -133,6 +133,11 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                     for p in group["params"]:
                         yield self.get_param_ref(p), p
 
+    def _named_optimizer_params(self, module_id):
+        """(parameter name in its module, param) held by ``module_id``'s optimizers."""
+        names = {id(p): n for n, p in self.module[module_id].named_parameters()}
+        return [(names[id(p)], p) for _, p in self._optimizer_params(module_id)]
+
     def trainable_parameters(self, network: str):
         """(ref, param) of every parameter of ``network`` that may move now."""
         return [(ref, p) for module_id in self.module.keys()
@@ -153,10 +158,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             sorted(slot_index[a] for a in allowed), dtype=torch.long)
         for module_id in self.module.keys():
             train = allowed is None or module_id in allowed
-            names = {id(p): n for n, p in self.module[module_id].named_parameters()}
-            for _, p in self._optimizer_params(module_id):
+            for name, p in self._named_optimizer_params(module_id):
                 p.requires_grad_(allowed is None or self.trains_in_phase(
-                    module_id, names[id(p)], allowed))
+                    module_id, name, allowed))
             if module_id == SHARED_MODULE_ID:
                 continue
             few_shot_rate = lr is not None and allowed is not None and train
@@ -424,12 +428,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
     def _named_trainable(self):
         """((module id, parameter name), param) of every parameter that may move now, named
         alike on every learner (the order of `learner_sync.all_reduce_gradients`)."""
-        out = []
-        for module_id in self.module.keys():
-            names = {id(p): n for n, p in self.module[module_id].named_parameters()}
-            out += [((module_id, names[id(p)]), p)
-                    for _, p in self._optimizer_params(module_id) if p.requires_grad]
-        return out
+        return [((module_id, name), p) for module_id in self.module.keys()
+                for name, p in self._named_optimizer_params(module_id) if p.requires_grad]
 
     # ------------------------------------------------------------------ targets
     @override(Learner)
