@@ -19,6 +19,7 @@ the reproduction runs rebuild the algorithm with their own settings and load the
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import pickle
 import time
@@ -54,10 +55,12 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
     curve.append({"episodes": done, **final})
     state = algo.learner_group.get_state(components="learner/rl_module")
     PRETRAINED.mkdir(parents=True, exist_ok=True)
-    weights_path(seed, tag, algo_name, setting).write_bytes(
-        pickle.dumps(state["learner"]["rl_module"]))
+    weights = pickle.dumps(state["learner"]["rl_module"])
+    weights_path(seed, tag, algo_name, setting).write_bytes(weights)
+    # The file's hash: join runs record the hash they started from, so a model regenerated
+    # on a fresh machine can be told apart from (or matched to) the one a result used.
     out = {"episodes": done, "train_seconds": round(train_seconds, 1), **final,
-           "curve": curve}
+           "weights_sha256": hashlib.sha256(weights).hexdigest(), "curve": curve}
     print(f"[pretrain {algo_name} {setting} seed {seed}] {out}", flush=True)
     algo.stop()
     return out

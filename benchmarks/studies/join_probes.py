@@ -72,6 +72,10 @@ def summarize(run: dict) -> dict:
                 "final_team_score": run["final"]["team_score"],
                 "final_old_agents_drift": run["final"].get("old_agents_drift"),
                 "max_old_agents_drift": max(drifts) if drifts else None,
+                # What the run started from and ran on: the weights file's hash (models are
+                # regenerated on fresh machines) and the code's commit.
+                "pretrained_model": run.get("pretrained_model"),
+                "code": base_metadata()["rllib_roma_under_test"],
                 "search": None})
     if search is not None:
         chosen = search["chosen"]
