@@ -351,3 +351,33 @@ def test_fig7_verdict_follows_how_often_a_block_tells_the_teams_apart(recovered,
            "newcomers": 18, "runs": 6}
     v, why = report.verdict_fig7(sel)
     assert v == verdict and "of 18 newcomers" in why
+
+
+def test_issue30_join_targets_each_can_fail():
+    """Few-Shot at 100 episodes on every seed, 20x faster than both tuned baselines, drift
+    0.02: every target met; then each check fails on its own."""
+    def curve(drift):                 # the random-newcomer reference falls by ``drift``
+        return [{"newcomer_returns": {"random": -100.0}},
+                {"newcomer_returns": {"random": -100.0 * (1 + drift)}}]
+
+    def table(fs_eps=(100, 100, 100), drift=0.02, base_eps=2000, base_capped=False):
+        fs = {str(s): {**run(e), "curve": curve(drift)} for s, e in enumerate(fs_eps)}
+        base = {str(s): run(None if base_capped else base_eps, cap=2000) for s in range(3)}
+        return join_table("8g8r", {"few_shot": fs, "matd3_attention_tuned": base,
+                                   "maac_tuned": base})["8g8r"]
+
+    ok = report.join_targets(table())
+    assert ok["all_met"] and ok["median_episodes"]["moonshot_met"]
+    assert ok["ratio_to_maac_tuned"]["value"] == 20.0
+    assert ok["old_agents_drift"]["value"] == pytest.approx(0.02)
+    slow = report.join_targets(table(fs_eps=(200, 200, 100)))
+    assert not slow["median_episodes"]["met"] and not slow["all_met"]
+    capped = report.join_targets(table(fs_eps=(None, 100, 100)))
+    assert capped["reached_on_every_seed"] == {"met": False, "value": "2/3"}
+    drifted = report.join_targets(table(drift=0.15))
+    assert not drifted["old_agents_drift"]["met"] and drifted["median_episodes"]["met"]
+    close = report.join_targets(table(base_eps=400))           # 4x: short of 5x
+    assert not close["ratio_to_matd3_attention_tuned"]["met"]
+    # the baselines capped at 2000 where Few-Shot reached: ≥ 20x, a lower bound, met
+    bound = report.join_targets(table(base_capped=True))
+    assert bound["ratio_to_maac_tuned"]["met"]

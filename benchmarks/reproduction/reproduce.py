@@ -45,17 +45,22 @@ OUT = RESULTS / "reproduction.json"
 DOCS_BLOCK = "reproduction"           # the marker name of the tables in docs/reproduction.md
 
 #: experiment -> what it runs. "roma": RoMA's methods (they set the cap); "others": the
-#: methods held to the cap; "sizes": the team sizes after the change.
+#: methods held to the cap; "sizes": the team sizes after the change. The baselines run
+#: twice: as the paper has them (a 1000-episode frozen phase; the paper's verdicts use
+#: these) and with the levers the sweep on the tuning seeds picked ("_tuned"; issue 30's
+#: targets use these).
 EXPERIMENTS = {
     "fig4a_3g3r": {"kind": "join", "sizes": ["3g3r"],
                    "roma": ["few_shot", "few_shot_fine_tune"],
-                   "others": ["matd3_attention", "maac", "scratch"]},
+                   "others": ["matd3_attention_tuned", "maac_tuned", "matd3_attention",
+                              "maac", "scratch"]},
     "fig4a_4g4r": {"kind": "join", "sizes": ["4g4r"],
                    "roma": ["few_shot", "few_shot_fine_tune"],
-                   "others": ["matd3_attention", "maac", "scratch"]},
+                   "others": ["matd3_attention_tuned", "maac_tuned", "matd3_attention",
+                              "maac", "scratch"]},
     "fig4b": {"kind": "leave", "sizes": ["2g1r"], "roma": ["roma"], "others": ["scratch"]},
     "fig5": {"kind": "join", "sizes": ["5g5r", "6g6r", "7g7r", "8g8r"],
-             "roma": ["few_shot"], "others": ["matd3_attention"]},
+             "roma": ["few_shot"], "others": ["matd3_attention_tuned", "matd3_attention"]},
     "fig6": {"kind": "join", "sizes": ["3g3r", "4g4r"], "roma": ["few_shot"],
              "others": ["no_embedding", "no_ensemble_heads"]},
     # Table I: Predator-Prey 3v1 -> +1, +2, +3 predators; "ours" and "scratch" train side by

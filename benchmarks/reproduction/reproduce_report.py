@@ -36,11 +36,13 @@ PAPER = {
 }
 LABELS = {"few_shot": "Few-Shot", "few_shot_fine_tune": "Few-Shot + Fine-Tune",
           "matd3_attention": "MATD3 + Attention (transfer)", "maac": "MAAC (transfer)",
+          "matd3_attention_tuned": "MATD3 + Attention (tuned transfer)",
+          "maac_tuned": "MAAC (tuned transfer)",
           "scratch": "from scratch", "roma": "RoMA (agent left)",
           "no_embedding": "No Embedding", "no_ensemble_heads": "No Ensemble Heads"}
 COLOURS = {"few_shot": "C0", "few_shot_fine_tune": "C9", "matd3_attention": "C1",
-           "maac": "C2", "scratch": "C3", "roma": "C0", "no_embedding": "C4",
-           "no_ensemble_heads": "C5"}
+           "maac": "C2", "matd3_attention_tuned": "C6", "maac_tuned": "C8", "scratch": "C3",
+           "roma": "C0", "no_embedding": "C4", "no_ensemble_heads": "C5"}
 
 
 # ---------------------------------------------------------------------------- numbers
@@ -225,6 +227,50 @@ def verdict_fig4a(table: dict, size: str) -> tuple[str, str]:
         return "reproduced", f"Few-Shot reached the target on every seed; {txt}."
     return "partially", (f"Few-Shot reached the target on {fs_reached}/{n} seeds and is "
                          f"faster than both baselines, but not shown ≥ 70x: {txt}.")
+
+
+#: Issue 30's targets for Few-Shot at every join size (not the paper's: ours, absolute).
+JOIN_TARGETS = {"reached_on_every_seed": True, "median_episodes_at_most": 150,
+                "moonshot_median_episodes_at_most": 100, "old_agents_drift_at_most": 0.10,
+                "ratio_to_each_tuned_baseline_at_least": 5.0}
+
+
+def join_targets(t: dict) -> dict:
+    """Issue 30's targets for one size's table (``t``: `method_summary` per method and the
+    ratios to Few-Shot): Few-Shot reached and held on every seed, a median of at most 150
+    episodes, old-agent drift at most 0.10 on every seed, and at least 5x fewer episodes
+    than each tuned baseline (the median of per-seed ratios; an upper bound, where Few-Shot
+    was capped, or an unknown median fails). Each check says whether it is met and why."""
+    fs = t["methods"]["few_shot"]
+    n = len(fs["capped"])
+    reached = sum(not c for c in fs["capped"].values())
+    median = fs["episodes_to_target_median"]["median"]
+    drifts = fs["old_agents_drift"]
+    out = {
+        "reached_on_every_seed": {"met": reached == n, "value": f"{reached}/{n}"},
+        "median_episodes": {
+            "met": reached == n and median <= JOIN_TARGETS["median_episodes_at_most"],
+            "moonshot_met": reached == n
+            and median <= JOIN_TARGETS["moonshot_median_episodes_at_most"],
+            "value": median, "lower_bound": fs["median_is_lower_bound"]},
+        "old_agents_drift": {
+            "met": bool(drifts) and all(
+                d is not None and d <= JOIN_TARGETS["old_agents_drift_at_most"]
+                for d in drifts.values()),
+            "value": max((d for d in drifts.values() if d is not None), default=None)},
+    }
+    for base in ("matd3_attention_tuned", "maac_tuned"):
+        r = t["ratios"].get(f"{base}/few_shot")
+        if base not in t["methods"]:
+            continue
+        out[f"ratio_to_{base}"] = {
+            "met": r is not None and r["median"] is not None
+            and not r["median_is_upper_bound"]
+            and r["median"] >= JOIN_TARGETS["ratio_to_each_tuned_baseline_at_least"],
+            "value": None if r is None else r["median"],
+            "text": _fmt_ratio(r) if r else "n/a"}
+    out["all_met"] = all(v["met"] for v in out.values())
+    return out
 
 
 def verdict_fig4b(table: dict, runs: dict) -> tuple[str, str]:
@@ -539,6 +585,9 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
         have, want = completeness(entry, spec)
         entry["status"] = "complete" if have == want else f"incomplete: {have}/{want} runs"
         entry["verdict"], entry["why"] = None, None
+        if have == want and spec["kind"] == "join" and spec["roma"][0] == "few_shot" \
+                and paper_key in ("fig4a", "fig5"):
+            entry["join_targets"] = {size: join_targets(t) for size, t in table.items()}
         if have == want:
             entry["verdict"], entry["why"] = (
                 verdict_fig4a(table, spec["sizes"][0]) if paper_key == "fig4a"

@@ -40,6 +40,7 @@ from benchmarks.lib.evaluation import (
 from benchmarks.lib.models import FH_2G2R, PP_3V1, PRETRAINED, model_config, model_file, pretrained
 from benchmarks.lib.probes import frozen_digest, selectors
 from benchmarks.reproduction.run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
+from benchmarks.reproduction.tuned_transfer import TUNED, tuned_transfer
 
 FINE_TUNE_AFTER = 1000                  # paper: few-shot for 1k episodes, then fine-tune
 SCRATCH_EXPLORATION_STEPS = 50_000      # RoMAConfig's default ε schedule: 2000 episodes
@@ -57,6 +58,12 @@ JOIN_METHODS = {
                                            "few_shot_episodes": FINE_TUNE_AFTER}),
     "maac": ("MAAC", {"adaptation_mode": "few_shot_fine_tune",
                       "few_shot_episodes": FINE_TUNE_AFTER}),
+    # The same transfer with the levers the sweep on the tuning seeds picked (issue 30's
+    # equal care; `tuned_transfer.py`): the phase's length and the lr of what trains in it.
+    "matd3_attention_tuned": ("MATD3Attention", {"adaptation_mode": "few_shot_fine_tune",
+                                                 "few_shot_episodes": FINE_TUNE_AFTER}),
+    "maac_tuned": ("MAAC", {"adaptation_mode": "few_shot_fine_tune",
+                            "few_shot_episodes": FINE_TUNE_AFTER}),
     # Fig. 6: only the independent parts train (the paper's protocol), like few_shot.
     "no_embedding": ("RoMANoEmbedding", {"adaptation_mode": "few_shot"}),
     "no_ensemble_heads": ("RoMANoEnsembleHeads", {"adaptation_mode": "few_shot"}),
@@ -226,7 +233,10 @@ def references_at_join(algo, size: str, newcomers, old_weights: dict, args) -> d
 
 def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
     model, dynamic = JOIN_METHODS[method]
-    overrides = join_settings(method, getattr(args, "join_setting", None))
+    tuned = tuned_transfer(method) if method in TUNED else None
+    # --join-setting goes on top of the sweep's pick.
+    overrides = {**(tuned["settings"] if tuned else {}),
+                 **join_settings(method, getattr(args, "join_setting", None))}
     dynamic = {**dynamic, **overrides}
     g, r = team_sizes(size)
     key = run_key("join", method, size, seed, target, cap)
@@ -266,6 +276,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
         out["references"] = loop.get("references")
         out["newcomers"] = newcomers
         out["join_settings"] = overrides
+        if tuned:
+            out["tuned_transfer"] = tuned
         if loop.get("pretrained_model"):
             out["pretrained_model"] = loop["pretrained_model"]
         # The roster's events (the start search's choices and returns, phase changes).

@@ -1,0 +1,53 @@
+"""The baselines' tuned transfer: the levers the sweep picked, read from its results file.
+
+Issue 30 asks for equal care: the baselines' transfer levers (the frozen phase's length, the
+lr of the parts that train) are swept on the tuning seeds (`benchmarks.studies.join_probes
+--variants sweep`, written to ``benchmarks/results/transfer_sweep.json``) and picked by one
+rule for every method (`join_probes.picks`). A ``<method>_tuned`` join run of the
+reproduction takes its settings from that pick, read here when the run starts, so the rerun
+cannot drift from the sweep. The pick is recomputed from the file's runs (not its stored
+``picks``), and only from a complete sweep: every variant of the method on every tuning
+seed, at the sweep's size.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from benchmarks.lib import RESULTS
+
+SWEEP_FILE = RESULTS / "transfer_sweep.json"
+#: The size the sweep ran at, and its tuning seeds (never the report seeds 0/1/2).
+SWEEP_SIZE = "3g3r"
+TUNING_SEEDS = (10, 11)
+#: ``<method>_tuned`` join method -> the sweep's method name.
+TUNED = {"matd3_attention_tuned": "matd3_attention", "maac_tuned": "maac"}
+CONTINUE = ("python -m benchmarks.studies.join_probes --sizes 3g3r --seeds 10 11 "
+            "--variants sweep --cap 1500 --out benchmarks/results/transfer_sweep.json")
+
+
+def tuned_transfer(method: str, path: Path = SWEEP_FILE) -> dict:
+    """{"variant", "settings", "sweep_sha256"} of ``method``'s pick (a ``<method>_tuned``
+    name); exits naming the command that completes the sweep where it is incomplete."""
+    from benchmarks.studies.join_probes import SWEEP, VARIANTS, picks
+
+    if method not in TUNED:
+        raise ValueError(f"{method!r} is not a tuned transfer; allowed: {sorted(TUNED)}")
+    base = TUNED[method]
+    if not path.exists():
+        raise SystemExit(f"{method} needs the transfer sweep ({path}); run `{CONTINUE}`")
+    raw = path.read_bytes()
+    doc = json.loads(raw)
+    wanted = {(v, s) for v in SWEEP if VARIANTS[v][0] == base for s in TUNING_SEEDS}
+    have = {(r["variant"], r["seed"]) for r in doc["runs"].values()
+            if r["size"] == SWEEP_SIZE}
+    missing = sorted(wanted - have)
+    if missing:
+        raise SystemExit(f"{method} needs the complete transfer sweep of {base}; {path} lacks "
+                         f"{len(missing)} of its {len(wanted)} runs (e.g. "
+                         f"{missing[0][0]} seed {missing[0][1]}); run `{CONTINUE}`")
+    variant = picks(doc)[SWEEP_SIZE][base]["pick"]
+    return {"variant": variant, "settings": dict(VARIANTS[variant][1]),
+            "sweep_sha256": hashlib.sha256(raw).hexdigest()}

@@ -1,0 +1,57 @@
+"""The tuned baselines take the levers the sweep on the tuning seeds picked, by the sweep's
+one rule, and only from a complete sweep (benchmarks/reproduction/tuned_transfer.py)."""
+
+import json
+
+import pytest
+
+from benchmarks.reproduction import reproduce_runs
+from benchmarks.reproduction.tuned_transfer import tuned_transfer
+from benchmarks.studies.join_probes import SWEEP, VARIANTS
+
+
+def sweep_file(tmp_path, episodes_of, skip=()):
+    """A transfer_sweep.json with every sweep variant on seeds 10 and 11 at 3g3r;
+    ``episodes_of(variant, seed)``: its episodes to target (None: not reached at 1500)."""
+    runs = {}
+    for variant in SWEEP:
+        for seed in (10, 11):
+            if (variant, seed) in skip:
+                continue
+            runs[f"{variant}/3g3r/{seed}"] = {
+                "variant": variant, "method": VARIANTS[variant][0], "size": "3g3r",
+                "seed": seed, "episodes_to_target": episodes_of(variant, seed),
+                "cap": 1500, "max_old_agents_drift": 0.5}
+    path = tmp_path / "transfer_sweep.json"
+    path.write_text(json.dumps({"targets": {}, "runs": runs}))
+    return path
+
+
+def test_the_pick_is_the_smallest_median_over_the_tuning_seeds(tmp_path):
+    def episodes(variant, seed):
+        # phase250_lr3e-3 is best on seed 10 alone; phase500 is best over both seeds
+        return {("matd3_attention_phase250_lr3e-3", 10): 300,
+                ("matd3_attention_phase500", 10): 600,
+                ("matd3_attention_phase500", 11): 700}.get((variant, seed))
+
+    pick = tuned_transfer("matd3_attention_tuned", sweep_file(tmp_path, episodes))
+    assert pick["variant"] == "matd3_attention_phase500"
+    assert pick["settings"] == {"few_shot_episodes": 500}
+    assert len(pick["sweep_sha256"]) == 64
+
+
+def test_an_incomplete_sweep_is_refused_with_the_command_that_completes_it(tmp_path):
+    path = sweep_file(tmp_path, lambda v, s: None, skip={("maac_phase250", 11)})
+    with pytest.raises(SystemExit, match="lacks 1 of its 16 runs.*maac_phase250 seed 11"
+                                         ".*join_probes"):
+        tuned_transfer("maac_tuned", path)
+    # MATD3 + Attention's part of the same sweep is complete
+    assert tuned_transfer("matd3_attention_tuned", path)["variant"].startswith("matd3_")
+    with pytest.raises(ValueError, match="'maac' is not a tuned transfer"):
+        tuned_transfer("maac", path)
+
+
+def test_tuned_methods_are_join_methods_that_take_join_settings():
+    assert reproduce_runs.JOIN_METHODS["maac_tuned"][0] == "MAAC"
+    assert reproduce_runs.join_settings(
+        "maac_tuned", ["maac_tuned:few_shot_lr=3e-3"]) == {"few_shot_lr": 3e-3}
