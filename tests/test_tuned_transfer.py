@@ -55,3 +55,15 @@ def test_tuned_methods_are_join_methods_that_take_join_settings():
     assert reproduce_runs.JOIN_METHODS["maac_tuned"][0] == "MAAC"
     assert reproduce_runs.join_settings(
         "maac_tuned", ["maac_tuned:few_shot_lr=3e-3"]) == {"few_shot_lr": 3e-3}
+
+
+def test_a_sweep_whose_runs_started_from_different_models_is_refused(tmp_path):
+    path = sweep_file(tmp_path, lambda v, s: None)
+    doc = json.loads(path.read_text())
+    for run in (r for r in doc["runs"].values() if r["method"] == "maac"):
+        # the lr-3e-3 runs of each seed from another model than the rest
+        run["pretrained_model"] = {"file": f"2g2r_MAAC_seed{run['seed']}.pkl",
+                                   "sha256": ("b" if "lr3e-3" in run["variant"] else "a") * 64}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(SystemExit, match="maac runs on seed 10 started from 2 different"):
+        tuned_transfer("maac_tuned", path)

@@ -48,6 +48,17 @@ def tuned_transfer(method: str, path: Path = SWEEP_FILE) -> dict:
         raise SystemExit(f"{method} needs the complete transfer sweep of {base}; {path} lacks "
                          f"{len(missing)} of its {len(wanted)} runs (e.g. "
                          f"{missing[0][0]} seed {missing[0][1]}); run `{CONTINUE}`")
+    # Levers compare only on one model per seed: a run continued on another machine starts
+    # from a regenerated model that differs (docs/reproduction.md, rule 11).
+    for seed in TUNING_SEEDS:
+        models = {(r.get("pretrained_model") or {}).get("sha256") for r in doc["runs"].values()
+                  if r["size"] == SWEEP_SIZE and r["seed"] == seed
+                  and r.get("method") == base}
+        if len(models) > 1:
+            raise SystemExit(f"{method}: the sweep's {base} runs on seed {seed} started from "
+                             f"{len(models)} different pretrained models ({path}); rerun them "
+                             "on one model (delete them from the file, then "
+                             f"`{CONTINUE}`)")
     variant = picks(doc)[SWEEP_SIZE][base]["pick"]
     return {"variant": variant, "settings": dict(VARIANTS[variant][1]),
             "sweep_sha256": hashlib.sha256(raw).hexdigest()}
