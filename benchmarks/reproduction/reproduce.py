@@ -335,7 +335,10 @@ def main(argv=None):
     p.add_argument("--all", action="store_true", help="every experiment, in order")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--eval-every", type=int, default=50)
-    p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--eval-episodes", type=int, default=200,
+                   help="greedy episodes per evaluation point, on the fixed seeds the "
+                        "old-agent level is measured on (40 before issue 30: too few to "
+                        "tell a score at the target's edge, docs/reproduction.md rule 3)")
     p.add_argument("--confirm-episodes", type=int, default=200,
                    help="episodes (other fixed seeds) that confirm a crossing; also the "
                         "final measure and the old-agent level")

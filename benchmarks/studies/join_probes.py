@@ -145,7 +145,10 @@ def main(argv=None):
                    choices=[*VARIANTS, "sweep"])
     p.add_argument("--cap", type=int, default=600)
     p.add_argument("--eval-every", type=int, default=50)
-    p.add_argument("--eval-episodes", type=int, default=40)
+    p.add_argument("--eval-episodes", type=int, default=200,
+                   help="greedy episodes per evaluation point, on the fixed seeds the "
+                        "old-agent level is measured on (40 before issue 30: too few to "
+                        "tell a score at the target's edge, docs/reproduction.md rule 3)")
     p.add_argument("--confirm-episodes", type=int, default=200)
     p.add_argument("--hold-episodes", type=int, default=200)
     p.add_argument("--num-envs", type=int, default=4)
