@@ -25,6 +25,35 @@ from benchmarks.lib.workers import init_worker, set_env_defaults
 OLD = {"green": ["green_0", "green_1"], "red": ["red_0", "red_1"]}
 
 
+def measure_noise(algo, measure, size: str, newcomers, episodes: int) -> dict:
+    """How precisely a k-episode evaluation reads the newcomer score at the current start:
+    the per-episode spread of the team return in score units (the measure's fixed
+    references), the standard error of a 40- and a 200-episode mean, and the means on the
+    evaluation seeds' first 40 and all 200 against the confirm seeds'. With fixed seeds a
+    small sample's error is the same at every evaluation point: a bias, not noise."""
+    import numpy as np
+
+    from benchmarks.lib.evaluation import CONFIRM_SEED, EVAL_SEED, fh_config, reference_key
+    from rllib_roma.evaluation import play_episodes
+
+    module = algo.learner_group._learner.module
+    env_config = {**fh_config(size), "members": algo.dynamic_agents.members}
+    teams = sorted({a.rsplit("_", 1)[0] for a in newcomers})
+
+    def per_episode(seed):
+        ref = measure.references[reference_key(episodes, seed)]
+        out = play_episodes(module, "finding_home", env_config, episodes, seed)
+        r = np.mean([out["team_return"][t] for t in teams], axis=0)
+        return (r - ref["random"]) / (ref["scripted"] - ref["random"])
+
+    ev, conf = per_episode(EVAL_SEED), per_episode(CONFIRM_SEED)
+    std = float(np.std(np.concatenate([ev, conf]), ddof=1))
+    return {"per_episode_std": std, "standard_error_40": std / np.sqrt(40),
+            "standard_error_200": std / np.sqrt(episodes),
+            "eval_seeds_first_40": float(np.mean(ev[:40])),
+            "eval_seeds_200": float(np.mean(ev)), "confirm_seeds_200": float(np.mean(conf))}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", nargs="+", default=["3g3r", "8g8r"])
@@ -33,7 +62,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     set_env_defaults()
     init_worker()
-    from benchmarks.lib.evaluation import CONFIRM_SEED, Measure, team_sizes
+    from benchmarks.lib.evaluation import CONFIRM_SEED, EVAL_SEED, Measure, team_sizes
     from benchmarks.lib.models import pretrained
 
     out = {**base_metadata(), "seed": args.seed, "episodes": args.episodes, "sizes": {}}
@@ -49,7 +78,7 @@ def main(argv=None):
             newcomers = [a for a in algo.dynamic_agents.members
                          if a not in ("green_0", "green_1", "red_0", "red_1")]
             measure = Measure(algo, size, newcomers)
-            measure.fix_references((args.episodes, CONFIRM_SEED))
+            measure.fix_references((args.episodes, CONFIRM_SEED), (args.episodes, EVAL_SEED))
             team = {a: a.rsplit("_", 1)[0] for a in newcomers}
             other = {"green": "red", "red": "green"}
             starts = {
@@ -67,6 +96,12 @@ def main(argv=None):
                                                 "old_agents_drift")}
                 print(f"[start_oracle {size} seed {args.seed}] {name}: {rows[name]}",
                       flush=True)
+            for a, refs in starts["own_team_medoid"].items():
+                lrn.init_agent_modules([a], refs)
+            rows["own_team_medoid_measure_noise"] = measure_noise(
+                algo, measure, size, newcomers, args.episodes)
+            print(f"[start_oracle {size} seed {args.seed}] measure noise: "
+                  f"{rows['own_team_medoid_measure_noise']}", flush=True)
             out["sizes"][size] = rows
         finally:
             algo.stop()
