@@ -67,3 +67,35 @@ def test_a_sweep_whose_runs_started_from_different_models_is_refused(tmp_path):
     path.write_text(json.dumps(doc))
     with pytest.raises(SystemExit, match="maac runs on seed 10 started from 2 different"):
         tuned_transfer("maac_tuned", path)
+
+
+def test_a_tuned_pick_equal_to_the_papers_transfer_is_the_paper_faithful_run(tmp_path,
+                                                                              monkeypatch):
+    from benchmarks.reproduction import reproduce
+    from benchmarks.reproduction import tuned_transfer as tt
+
+    def episodes(variant, seed):            # the paper's own phase (1000, lr 1e-3) wins
+        return 1200 if variant == "maac_phase1000" else None
+
+    monkeypatch.setattr(tt, "SWEEP_FILE", sweep_file(tmp_path, episodes))
+    faithful = {"episodes_to_target": 1200, "cap": 2000}
+    entry = {"runs": {"3g3r": {"maac": {"0": faithful}}}}
+    same = reproduce.same_transfer_run(entry, "3g3r", "maac_tuned", 0, None)
+    assert same == {**faithful, "same_as": "maac"}
+    # and the other way round, once the tuned run is in
+    entry = {"runs": {"3g3r": {"maac_tuned": {"0": faithful}}}}
+    assert reproduce.same_transfer_run(entry, "3g3r", "maac", 0, None)["same_as"] == \
+        "maac_tuned"
+    # a --join-setting for one of the two only makes them different runs
+    assert reproduce.same_transfer_run(entry, "3g3r", "maac", 0,
+                                       ["maac:few_shot_lr=3e-3"]) is None
+
+
+def test_a_tuned_pick_other_than_the_papers_transfer_runs_on_its_own(tmp_path, monkeypatch):
+    from benchmarks.reproduction import reproduce
+    from benchmarks.reproduction import tuned_transfer as tt
+
+    monkeypatch.setattr(tt, "SWEEP_FILE", sweep_file(
+        tmp_path, lambda v, s: 300 if v == "maac_phase250" else None))
+    entry = {"runs": {"3g3r": {"maac": {"0": {"episodes_to_target": 1200}}}}}
+    assert reproduce.same_transfer_run(entry, "3g3r", "maac_tuned", 0, None) is None

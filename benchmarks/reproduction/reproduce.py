@@ -116,6 +116,29 @@ def same_as_few_shot(entry, size, seed) -> dict | None:
     return None
 
 
+def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
+    """A tuned baseline whose pick is the paper's own transfer (a 1000-episode phase at the
+    default lr) is the paper-faithful run: the same model, seed and settings. Whichever of
+    the two ran first is the other's too, not run twice."""
+    from benchmarks.reproduction.reproduce_runs import JOIN_METHODS, join_settings
+    from benchmarks.reproduction.tuned_transfer import TUNED, tuned_transfer
+
+    pairs = {**TUNED, **{v: k for k, v in TUNED.items()}}
+    if method not in pairs:
+        return None
+    tuned, faithful = (method, pairs[method]) if method in TUNED else (pairs[method], method)
+
+    def settings(m, extra):
+        return {**JOIN_METHODS[m][1], **extra, **join_settings(m, join_setting)}
+
+    other = pairs[method]
+    run = entry["runs"].get(size, {}).get(other, {}).get(str(seed))
+    if run is None or run.get("same_as") \
+            or settings(tuned, tuned_transfer(tuned)["settings"]) != settings(faithful, {}):
+        return None
+    return {**run, "same_as": other}
+
+
 # ---------------------------------------------------------------------------- worker
 def worker(args):
     from benchmarks.reproduction.reproduce_runs import (
@@ -242,7 +265,8 @@ class Driver:
             same = same_as_few_shot(entry, size, seed) \
                 if method == "few_shot_fine_tune" else None
             if same is None and EXPERIMENTS[name]["kind"] == "join":
-                same = same_run_elsewhere(self.doc, name, size, method, seed)
+                same = same_run_elsewhere(self.doc, name, size, method, seed) or \
+                    same_transfer_run(entry, size, method, seed, self.args.join_setting)
         if same:
             result = same
         elif EXPERIMENTS[name]["kind"] == "pp":

@@ -631,7 +631,8 @@ def _same_as_label(same_as: list[str]) -> str:
     """" (= Few-Shot)" for Few-Shot + Fine-Tune, " (= fig4a_3g3r's run)" for a reused run."""
     if not same_as:
         return ""
-    return " (" + ", ".join("= Few-Shot" if s == "few_shot" else f"= {s.split('/')[0]}'s run"
+    return " (" + ", ".join("= Few-Shot" if s == "few_shot" else f"= {LABELS[s]}"
+                            if s in LABELS else f"= {s.split('/')[0]}'s run"
                             for s in same_as) + ")"
 
 

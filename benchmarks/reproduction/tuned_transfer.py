@@ -28,10 +28,13 @@ CONTINUE = ("python -m benchmarks.studies.join_probes --sizes 3g3r --seeds 10 11
             "--variants sweep --cap 1500 --out benchmarks/results/transfer_sweep.json")
 
 
-def tuned_transfer(method: str, path: Path = SWEEP_FILE) -> dict:
+def tuned_transfer(method: str, path: Path | None = None) -> dict:
     """{"variant", "settings", "sweep_sha256"} of ``method``'s pick (a ``<method>_tuned``
-    name); exits naming the command that completes the sweep where it is incomplete."""
+    name) in ``path`` (default `SWEEP_FILE`); exits naming the command that completes the
+    sweep where it is incomplete."""
     from benchmarks.studies.join_probes import SWEEP, VARIANTS, picks
+
+    path = SWEEP_FILE if path is None else path
 
     if method not in TUNED:
         raise ValueError(f"{method!r} is not a tuned transfer; allowed: {sorted(TUNED)}")
