@@ -48,8 +48,8 @@ def measure_noise(algo, measure, size: str, newcomers, episodes: int) -> dict:
 
     ev, conf = per_episode(EVAL_SEED), per_episode(CONFIRM_SEED)
     std = float(np.std(np.concatenate([ev, conf]), ddof=1))
-    return {"per_episode_std": std, "standard_error_40": std / np.sqrt(40),
-            "standard_error_200": std / np.sqrt(episodes),
+    return {"per_episode_std": std, "standard_error_40": std / 40 ** 0.5,
+            "standard_error_200": std / episodes ** 0.5,
             "eval_seeds_first_40": float(np.mean(ev[:40])),
             "eval_seeds_200": float(np.mean(ev)), "confirm_seeds_200": float(np.mean(conf))}
 
