@@ -25,7 +25,10 @@ def runner_view(runner):
                             for k, v in runner.module[m].state_dict().items()}
                         for m in runner.module.keys()},
             "members": [sorted(e.unwrapped.par_env.members) for e in runner.env.envs],
-            "config_members": list(runner.config.env_config.get("members", []))}
+            "config_members": list(runner.config.env_config.get("members", [])),
+            "acts_greedily": bool(getattr(runner.module, "search_acts_greedily", False)),
+            "reset_seeds": [getattr(e.unwrapped.par_env, "_fixed_reset_seed", None)
+                            for e in runner.env.envs]}
 
 
 class RecordRestarts(RLlibCallback):
@@ -57,13 +60,14 @@ def arm(runner):
     StepFailsOnce.armed = True
 
 
-def build(env="finding_home", env_config=None, env_steps_per_cycle=100):
+def build(env="finding_home", env_config=None, env_steps_per_cycle=100, **dynamic):
     return (RoMAConfig().environment(env, env_config=env_config or dict(FH))
             .env_runners(num_env_runners=1, num_envs_per_env_runner=2)
             .training(num_steps_sampled_before_learning_starts=100,
                       env_steps_per_cycle=env_steps_per_cycle,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=2, **TINY)
-            .dynamic_agents(few_shot_episodes=400, new_agent_init="all_mean")
+            .dynamic_agents(**{"few_shot_episodes": 400, "new_agent_init": "all_mean",
+                               **dynamic})
             .fault_tolerance(delay_between_env_runner_restarts_s=0.0)
             .callbacks(RecordRestarts)
             .debugging(seed=0)).build_algo()
@@ -76,14 +80,19 @@ def _rows_are_whole_episodes(algo):
 
 
 def test_a_killed_env_runner_restarts_with_modules_weights_and_roster(ray_session):
+    """Killed inside a parallel start search (greedy episodes on common reset seeds): the
+    restarted runner also acts greedily and replays the search's seeds."""
     RESTARTS.clear()
-    algo = build()
+    # A search long enough to outlast the restart.
+    algo = build(new_agent_init="search", init_search_design="parallel",
+                 init_search_total_episodes=5000)
     try:
         assert algo.config.restart_failed_env_runners                  # RoMA's default
         train_until_learning(algo)
         joined = algo.add_agents("green")
         algo.train()
         assert algo.dynamic_agents.phase == "few_shot"
+        assert algo.dynamic_agents.search is not None
         lrn = local_learner(algo)
         frozen = {SHARED_MODULE_ID, "green_0", "red_0"}
         before, _ = snapshot(lrn)
@@ -106,6 +115,10 @@ def test_a_killed_env_runner_restarts_with_modules_weights_and_roster(ray_sessio
         members = algo.dynamic_agents.members
         assert view["config_members"] == members
         assert view["members"] and all(m == members for m in view["members"])
+        assert algo.dynamic_agents.search is not None                 # still searching
+        assert view["acts_greedily"]
+        seed = algo.dynamic_agents.search_runner_settings()["reset_seed"]
+        assert view["reset_seeds"] == [seed + 1000 + k for k in range(2)]   # runner 1
 
         for _ in range(3):
             algo.train()                                              # training goes on

@@ -562,13 +562,15 @@ class RoMA(Algorithm):
         (the roster of that time); RLlib's restore (`Algorithm.restore_env_runners`, ray
         2.60) then adds the missing modules and sets the learner's weights. Here each restarted
         runner also
-        gets today's ``env_config`` (members) and rebuilds its envs from it — all before
-        ``on_env_runners_recreated`` runs and before the runner samples again.
+        gets today's ``env_config`` (members) and rebuilds its envs from it, and inside a
+        parallel start search the search's greedy episodes and common reset seeds — all
+        before ``on_env_runners_recreated`` runs and before the runner samples again.
         """
         restored = super().restore_env_runners(env_runner_group)
         if restored:             # (the crashed runner's open chunks: `EpisodeAssembler`)
-            sync_restarted_runners(env_runner_group, restored, self.config.env_config)
             dyn = self.dynamic_agents
+            sync_restarted_runners(env_runner_group, restored, self.config.env_config,
+                                   **dyn.search_runner_settings())
             dyn.log(dyn.event("env_runners_restored", [], "fault_tolerance",
                               runners=list(restored)), self.training_iteration)
         return restored

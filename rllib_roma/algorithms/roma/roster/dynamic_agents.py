@@ -169,7 +169,7 @@ class DynamicAgents:
         """The current trainable set (and a greedy search's exploration), to apply again
         (e.g. after a restore)."""
         return RosterChange(freeze=True, trainable=self.trainable_now(),
-                            **self._search_runner_settings())
+                            **self.search_runner_settings())
 
     def roster_change(self) -> RosterChange:
         """The current roster, for envs that must be told again (e.g. after a restore)."""
@@ -279,9 +279,9 @@ class DynamicAgents:
         restart, self.pending_restart = self.pending_restart, {}
         self._skip_if_mixed(list(restart))
         return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now(),
-                            **self._search_runner_settings())
+                            **self.search_runner_settings())
 
-    def _search_runner_settings(self) -> dict:
+    def search_runner_settings(self) -> dict:
         """What the runners need while a parallel search runs (greedy episodes, common
         seeds), for a change that (re)starts it on them."""
         return {"explore": False if self._search_acts_greedily() else None,

@@ -119,14 +119,18 @@ def push_weights(learner_group, runner_groups) -> None:
             lambda runner, _s=state: runner.set_state({COMPONENT_RL_MODULE: _s}))
 
 
-def sync_restarted_runners(group, runner_ids, env_config: dict) -> None:
+def sync_restarted_runners(group, runner_ids, env_config: dict, explore: bool | None = None,
+                           reset_seed: int | None = None) -> None:
     """A restarted env runner: ``env_config`` (today's roster) into its config, and its
-    envs rebuilt from it (Ray built them with the roster of its first start)."""
+    envs rebuilt from it (Ray built them with the roster of its first start); inside a
+    parallel start search also the search's greedy episodes and fixed reset seeds
+    (``explore``, ``reset_seed`` as in `apply_to_runners`), which a fresh runner lacks."""
     env_config = dict(env_config)
 
-    def rebuild(runner, _cfg=env_config):
+    def rebuild(runner, _cfg=env_config, _e=explore, _s=reset_seed):
         set_env_config(runner.config, _cfg)
         runner.make_env()
+        _change_on_runner(runner, {}, None, None, False, _e, _s)
 
     group.foreach_env_runner(rebuild, remote_worker_ids=list(runner_ids),
                              local_env_runner=False)
