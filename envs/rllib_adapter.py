@@ -35,6 +35,8 @@ class RLlibParallelEnv(MultiAgentEnv):
         self.action_spaces = {a: par_env.action_space(a) for a in self.possible_agents}
         self.render_mode = getattr(par_env, "render_mode", None)
         self.metadata = dict(getattr(par_env, "metadata", {}) or {})
+        self._fixed_reset_seed: int | None = None
+        self._after_fixed: np.random.Generator | None = None
 
     def _derive_seed(self, seed):
         """Distinct, reproducible streams for each sub-env and env runner.
@@ -50,8 +52,26 @@ class RLlibParallelEnv(MultiAgentEnv):
             return None
         return int(np.random.SeedSequence([int(seed), *self._seed_salt]).generate_state(1)[0])
 
+    def fix_reset_seed(self, seed: int | None) -> None:
+        """Common random numbers for any PettingZoo env (RoMA's parallel start search):
+        every reset from now on passes ``seed`` to the env, so each episode starts the same.
+        ``None`` ends it; a PettingZoo env's own stream was reseeded by those resets and
+        cannot be put back, so later resets take seeds from a stream derived from the fixed
+        seed and this adapter's salt (reproducible, distinct per copy). Our own envs
+        (`RLlibTeamEnv`) put their own stream back instead."""
+        if seed is None and self._fixed_reset_seed is not None:
+            self._after_fixed = np.random.default_rng(
+                [int(self._fixed_reset_seed), *self._seed_salt])
+        self._fixed_reset_seed = None if seed is None else int(seed)
+
     def reset(self, *, seed=None, options=None):
-        obs, infos = self.par_env.reset(seed=self._derive_seed(seed), options=options)
+        if self._fixed_reset_seed is not None:          # wins over a given seed too
+            seed = self._fixed_reset_seed
+        elif seed is None and self._after_fixed is not None:
+            seed = int(self._after_fixed.integers(2**31))
+        else:
+            seed = self._derive_seed(seed)
+        obs, infos = self.par_env.reset(seed=seed, options=options)
         self.agents = list(self.par_env.agents)
         return obs, infos
 

@@ -146,3 +146,36 @@ def test_roma_and_its_baseline_train_on_the_wrapped_scenarios(ray_session, confi
             algo.add_agents("agent")                      # mpe2 cannot change N
     finally:
         algo.stop()
+
+
+def test_common_reset_seeds_work_for_any_pettingzoo_env():
+    """RoMA's parallel start search replays fixed reset seeds (`fix_reset_seed`); through
+    the generic adapter that works for any PettingZoo env: the same start every reset while
+    fixed, then fresh starts again, reproducibly and distinct per env copy."""
+    def first_obs(env, seed=None):
+        obs, _ = env.reset(seed=seed)
+        return np.concatenate([np.ravel(obs[a]["tokens"]) for a in sorted(obs)])
+
+    def adapter(worker):
+        return RLlibParallelEnv(EntityTokenWrapper(simple_spread_v4.parallel_env(N=2)),
+                                worker_index=worker)
+
+    env, other, twin = adapter(1), adapter(1), adapter(1)
+    twin._seed_salt = env._seed_salt      # the same copy in another run of the same script
+    first_obs(env, seed=0)
+    env.fix_reset_seed(123)
+    fixed = [first_obs(env) for _ in range(3)]
+    assert all(np.array_equal(fixed[0], o) for o in fixed)
+    env.fix_reset_seed(None)
+    after = [first_obs(env) for _ in range(2)]
+    assert not np.array_equal(after[0], after[1])
+    assert not any(np.array_equal(fixed[0], o) for o in after)
+    # the same calls give the same episodes afterwards on the same copy in another run,
+    # and other ones on another copy
+    for copy in (twin, other):
+        first_obs(copy, seed=0)
+        copy.fix_reset_seed(123)
+        [first_obs(copy) for _ in range(3)]
+        copy.fix_reset_seed(None)
+    assert np.array_equal(first_obs(twin), after[0])
+    assert not np.array_equal(first_obs(other), after[0])

@@ -186,7 +186,7 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "greedily, so that (with common seeds) a block's return is fixed by the options "
       "worn"),
     S("init_search_common_seeds", True, BOOL, "parallel search: every block replays the "
-      "same env reset seeds (envs with fix_reset_seed, e.g. the bundled ones), so blocks "
+      "same env reset seeds (any env through the bundled adapters), so blocks "
       "differ by the options worn, not by the placements (8g8r, 100 episodes: 12/12 "
       "newcomers right on seeds 10 and 11, against 8/12 and 8/12 without; "
       "benchmarks/results/start_signal_*.json)"),
