@@ -125,6 +125,41 @@ def picks(doc: dict) -> dict:
     return out
 
 
+def plot(doc: dict, path: Path) -> None:
+    """Per size: each variant's episodes to target on each seed (hollow: not reached, at
+    its cap, a lower bound), grouped by method, the picks marked."""
+    from benchmarks.lib.plotting import pyplot, save
+
+    plt = pyplot()
+    sizes = sorted({r["size"] for r in doc["runs"].values()})
+    if not sizes:
+        return
+    fig, axes = plt.subplots(len(sizes), 1, figsize=(11, 4.2 * len(sizes)), squeeze=False)
+    chosen = {v["pick"] for by_m in doc.get("picks", {}).values() for v in by_m.values()}
+    for ax, size in zip(axes[:, 0], sizes, strict=True):
+        runs = [r for r in doc["runs"].values() if r["size"] == size]
+        variants = sorted({r["variant"] for r in runs},
+                          key=lambda v: (VARIANTS[v][0], v))
+        for x, variant in enumerate(variants):
+            for r in (r for r in runs if r["variant"] == variant):
+                reached = r["episodes_to_target"] is not None
+                y = r["episodes_to_target"] if reached else r["cap"]
+                colour = {"few_shot": "C0", "matd3_attention": "C1", "maac": "C2"}[
+                    VARIANTS[variant][0]]
+                ax.scatter(x + (0.12 if r["seed"] % 2 else -0.12), y, s=40,
+                           facecolors=colour if reached else "none", edgecolors=colour)
+        ax.set_xlim(-0.6, len(variants) - 0.4)
+        ax.set_xticks(range(len(variants)))
+        ax.set_xticklabels([("* " if v in chosen else "") + v for v in variants],
+                           rotation=60, ha="right", fontsize=8)
+        ax.set_yscale("log")
+        ax.set_ylabel("episodes to target (held)")
+        ax.set_title(f"{size}: transfer sweep on tuning seeds "
+                     f"{sorted({r['seed'] for r in runs})} (hollow: not reached by the cap, "
+                     "a lower bound; *: picked)", fontsize=9)
+    save(fig, path.with_suffix(".png"))
+
+
 def merge(path: Path, update) -> dict:
     """Read-merge-write under a lock (two probe processes may share ``path``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -154,7 +189,12 @@ def main(argv=None):
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--checkpoint-minutes", type=float, default=10)
     p.add_argument("--out", default=str(OUT))
+    p.add_argument("--plot-only", action="store_true",
+                   help="only recompute the picks and write the PNG beside --out")
     args = p.parse_args(argv)
+    if args.plot_only:                     # reads the file, writes only the PNG
+        doc = json.loads(Path(args.out).read_text())
+        return plot({**doc, "picks": picks(doc)}, Path(args.out))
     if "sweep" in args.variants:
         args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
     if any(s in (0, 1, 2) for s in args.seeds):
@@ -194,6 +234,7 @@ def main(argv=None):
                                                        d.__setitem__("picks", picks(d))))
                 print(f"[probe {key}] {json.dumps({k: row[k] for k in row if k != 'curve'})}",
                       flush=True)
+    plot(merge(out, lambda d: None), out)
     ray.shutdown()
 
 
