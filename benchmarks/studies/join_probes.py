@@ -40,6 +40,8 @@ VARIANTS = {
     "parallel_lr1e-3": ("few_shot", {"few_shot_lr": 1e-3}),
     "parallel_lr3e-2": ("few_shot", {"few_shot_lr": 3e-2}),
     "parallel_lr1e-1": ("few_shot", {"few_shot_lr": 1e-1}),
+    "parallel_bound_lr3e-2": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                           "few_shot_lr": 3e-2}),
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 1e-3}),
 }
@@ -55,7 +57,8 @@ for _method in ("matd3_attention", "maac"):
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
                  key=lambda v: ("phase1000" not in v, v)),
          "parallel", "parallel_bound", "parallel_lr1e-1", "parallel_lr3e-2", "parallel_lr3e-3",
-         "parallel_bound_lr3e-3", "parallel_lr1e-3", "parallel_bound_lr1e-3"]
+         "parallel_bound_lr3e-2", "parallel_bound_lr3e-3", "parallel_lr1e-3",
+         "parallel_bound_lr1e-3"]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
 PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
 OUT = RESULTS / "join_probes.json"
