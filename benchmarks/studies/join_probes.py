@@ -25,7 +25,7 @@ from pathlib import Path
 
 from benchmarks.lib import RESULTS
 from benchmarks.lib.metadata import base_metadata
-from benchmarks.lib.workers import init_worker, set_env_defaults
+from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
 VARIANTS = {
@@ -176,6 +176,26 @@ def merge(path: Path, update) -> dict:
         return doc
 
 
+def worker(args) -> None:
+    """One run in a process of its own (``--worker join:VARIANT`` or ``level:old``): a run
+    in a process that ran others before differs from the same run in a fresh one (the env
+    adapters' seed salt counts the adapters a process has built,
+    `envs.rllib_adapter._instance_counter`), so a sweep's rows would depend on its order."""
+    from benchmarks.reproduction.reproduce_runs import join_run, old_agent_level
+
+    init_worker()
+    kind, _, variant = args.worker.partition(":")
+    if kind == "level":
+        out = old_agent_level(args.worker_seed, args)
+    else:
+        method, settings = VARIANTS[variant]
+        args.join_setting = [f"{method}:{k}={v if isinstance(v, str) else json.dumps(v)}"
+                             for k, v in settings.items()]
+        out = join_run(method, args.worker_size, args.worker_seed, args.target, args.cap,
+                       args)
+    Path(args.out).write_text(json.dumps(out, default=str))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", nargs="+", default=["3g3r", "8g8r"])
@@ -195,6 +215,8 @@ def main(argv=None):
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--plot-only", action="store_true",
                    help="only recompute the picks and write the PNG beside --out")
+    add_worker_args(p)
+    p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.plot_only:                     # reads the file, writes only the PNG
         doc = json.loads(Path(args.out).read_text())
@@ -204,16 +226,19 @@ def main(argv=None):
     if any(s in (0, 1, 2) for s in args.seeds):
         p.error("seeds 0, 1 and 2 are the report seeds; probe on tuning seeds (10, 11)")
     set_env_defaults()
-    import ray
-
-    from benchmarks.reproduction.reproduce_runs import join_run, old_agent_level
-
-    init_worker()
+    if args.worker:
+        return worker(args)
+    common = [str(x) for x in (
+        "--cap", args.cap, "--eval-every", args.eval_every, "--eval-episodes",
+        args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
+        args.hold_episodes, "--num-envs", args.num_envs, "--checkpoint-minutes",
+        args.checkpoint_minutes)]
     out = Path(args.out)
     for seed in args.seeds:
         doc = merge(out, lambda d: None)
         if str(seed) not in doc["targets"]:
-            level = old_agent_level(seed, args)["eval"]["newcomer_score"]
+            level = run_worker(__spec__.name, "probe", "level:old", None, seed,
+                               common)["eval"]["newcomer_score"]
             merge(out, lambda d, _l=level, _s=str(seed): d["targets"].__setitem__(
                 _s, {"old_agent_level": _l, "join_target": 0.9 * _l}))
             doc = merge(out, lambda d: None)
@@ -224,10 +249,8 @@ def main(argv=None):
                 if key in merge(out, lambda d: None)["runs"]:
                     continue
                 method, settings = VARIANTS[variant]
-                args.join_setting = [
-                    f"{method}:{k}={v if isinstance(v, str) else json.dumps(v)}"
-                    for k, v in settings.items()]
-                run = join_run(method, size, seed, target, args.cap, args)
+                run = run_worker(__spec__.name, "probe", f"join:{variant}", size, seed,
+                                 [*common, "--target", repr(target)])
                 row = {"variant": variant, "method": method, "settings": settings,
                        "size": size,
                        "seed": seed, **summarize(run),
@@ -239,7 +262,6 @@ def main(argv=None):
                 print(f"[probe {key}] {json.dumps({k: row[k] for k in row if k != 'curve'})}",
                       flush=True)
     plot(merge(out, lambda d: None), out)
-    ray.shutdown()
 
 
 if __name__ == "__main__":
