@@ -20,7 +20,8 @@ def sweep_file(tmp_path, episodes_of, skip=()):
                 continue
             runs[f"{variant}/3g3r/{seed}"] = {
                 "variant": variant, "method": VARIANTS[variant][0], "size": "3g3r",
-                "seed": seed, "episodes_to_target": episodes_of(variant, seed),
+                "seed": seed, "settings": VARIANTS[variant][1],
+                "episodes_to_target": episodes_of(variant, seed),
                 "cap": 1500, "max_old_agents_drift": 0.5}
     path = tmp_path / "transfer_sweep.json"
     path.write_text(json.dumps({"targets": {}, "runs": runs}))

@@ -63,5 +63,6 @@ def tuned_transfer(method: str, path: Path | None = None) -> dict:
                              "on one model (delete them from the file, then "
                              f"`{CONTINUE}`)")
     variant = picks(doc)[SWEEP_SIZE][base]["pick"]
-    return {"variant": variant, "settings": dict(VARIANTS[variant][1]),
+    settings = next(r["settings"] for r in doc["runs"].values() if r["variant"] == variant)
+    return {"variant": variant, "settings": dict(settings),
             "sweep_sha256": hashlib.sha256(raw).hexdigest()}

@@ -46,12 +46,16 @@ VARIANTS = {
                                            "few_shot_lr": 1e-3}),
 }
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
-#: parts that train in it (None: actor_lr / critic_lr = 1e-3, as in the paper-faithful row).
-for _method in ("matd3_attention", "maac"):
+#: parts that train in it: their own actor_lr / critic_lr (None; the paper-faithful row)
+#: or about 3x it. MATD3Attention's own is 3e-3 (its parity sweep), so its higher lr is
+#: 1e-2; few_shot_lr=3e-3 gave it bitwise the run of None (one fresh process each).
+#: MAAC's own is RoMA's 1e-3.
+HIGHER_LR = {"matd3_attention": ("1e-2", 1e-2), "maac": ("3e-3", 3e-3)}
+for _method, (_name, _lr) in HIGHER_LR.items():
     for _phase in (100, 250, 500, 1000):
         VARIANTS[f"{_method}_phase{_phase}"] = (_method, {"few_shot_episodes": _phase})
-        VARIANTS[f"{_method}_phase{_phase}_lr3e-3"] = (
-            _method, {"few_shot_episodes": _phase, "few_shot_lr": 3e-3})
+        VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = (
+            _method, {"few_shot_episodes": _phase, "few_shot_lr": _lr})
 #: ``--variants sweep``: every lever of every method, on the same seeds, one pick rule.
 #: The baselines first (their transfer was never tuned), the paper-faithful rows first.
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
@@ -142,14 +146,14 @@ def plot(doc: dict, path: Path) -> None:
     chosen = {v["pick"] for by_m in doc.get("picks", {}).values() for v in by_m.values()}
     for ax, size in zip(axes[:, 0], sizes, strict=True):
         runs = [r for r in doc["runs"].values() if r["size"] == size]
-        variants = sorted({r["variant"] for r in runs},
-                          key=lambda v: (VARIANTS[v][0], v))
+        method_of = {r["variant"]: r["method"] for r in runs}
+        variants = sorted(method_of, key=lambda v: (method_of[v], v))
         for x, variant in enumerate(variants):
             for r in (r for r in runs if r["variant"] == variant):
                 reached = r["episodes_to_target"] is not None
                 y = r["episodes_to_target"] if reached else r["cap"]
                 colour = {"few_shot": "C0", "matd3_attention": "C1", "maac": "C2"}[
-                    VARIANTS[variant][0]]
+                    method_of[variant]]
                 ax.scatter(x + (0.12 if r["seed"] % 2 else -0.12), y, s=40,
                            facecolors=colour if reached else "none", edgecolors=colour)
         ax.set_xlim(-0.6, len(variants) - 0.4)
