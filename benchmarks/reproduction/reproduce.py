@@ -123,18 +123,17 @@ def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
     from benchmarks.reproduction.reproduce_runs import JOIN_METHODS, join_settings
     from benchmarks.reproduction.tuned_transfer import TUNED, tuned_transfer
 
-    pairs = {**TUNED, **{v: k for k, v in TUNED.items()}}
-    if method not in pairs:
+    other = {**TUNED, **{v: k for k, v in TUNED.items()}}.get(method)
+    if other is None:
         return None
-    tuned, faithful = (method, pairs[method]) if method in TUNED else (pairs[method], method)
+    tuned = method if method in TUNED else other
 
     def settings(m, extra):
         return {**JOIN_METHODS[m][1], **extra, **join_settings(m, join_setting)}
 
-    other = pairs[method]
     run = entry["runs"].get(size, {}).get(other, {}).get(str(seed))
     if run is None or run.get("same_as") \
-            or settings(tuned, tuned_transfer(tuned)["settings"]) != settings(faithful, {}):
+            or settings(tuned, tuned_transfer(tuned)["settings"]) != settings(TUNED[tuned], {}):
         return None
     return {**run, "same_as": other}
 

@@ -260,9 +260,9 @@ def join_targets(t: dict) -> dict:
             "value": max((d for d in drifts.values() if d is not None), default=None)},
     }
     for base in ("matd3_attention_tuned", "maac_tuned"):
-        r = t["ratios"].get(f"{base}/few_shot")
         if base not in t["methods"]:
             continue
+        r = t["ratios"].get(f"{base}/few_shot")
         out[f"ratio_to_{base}"] = {
             "met": r is not None and r["median"] is not None
             and not r["median_is_upper_bound"]
