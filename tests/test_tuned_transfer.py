@@ -7,24 +7,30 @@ import pytest
 
 from benchmarks.reproduction import reproduce_runs
 from benchmarks.reproduction.tuned_transfer import tuned_transfer
-from benchmarks.studies.join_probes import SWEEP, VARIANTS
+from benchmarks.studies.join_probes import (SWEEP, VARIANTS, finalists, missing_sweep_runs,
+                                            pick_over_sizes)
 
 
-def sweep_file(tmp_path, episodes_of, skip=()):
-    """A transfer_sweep.json with every sweep variant on seeds 10 and 11 at 3g3r;
-    ``episodes_of(variant, seed)``: its episodes to target (None: not reached at 1500)."""
-    runs = {}
-    for variant in SWEEP:
-        for seed in (10, 11):
-            if (variant, seed) in skip:
-                continue
-            runs[f"{variant}/3g3r/{seed}"] = {
-                "variant": variant, "method": VARIANTS[variant][0], "size": "3g3r",
+def sweep_file(tmp_path, episodes_of, skip=(), scale_of=None):
+    """A transfer_sweep.json with every sweep variant on seeds 10 and 11 at 3g3r, and each
+    method's finalists at 8g8r; ``episodes_of(variant, seed)``: its episodes to target at
+    3g3r (None: not reached at 1500), ``scale_of``: at 8g8r (default: the same)."""
+    def row(variant, size, seed, episodes):
+        return {"variant": variant, "method": VARIANTS[variant][0], "size": size,
                 "seed": seed, "settings": VARIANTS[variant][1],
-                "episodes_to_target": episodes_of(variant, seed),
-                "cap": 1500, "max_old_agents_drift": 0.5}
+                "episodes_to_target": episodes, "cap": 1500, "max_old_agents_drift": 0.5}
+
+    runs = {f"{v}/3g3r/{s}": row(v, "3g3r", s, episodes_of(v, s))
+            for v in SWEEP for s in (10, 11) if (v, s) not in skip}
+    doc = {"targets": {}, "runs": runs}
+    for method in ("few_shot", "matd3_attention", "maac"):
+        if missing_sweep_runs(doc, method):
+            continue
+        for v in finalists(doc, method):
+            for s in (10, 11):
+                runs[f"{v}/8g8r/{s}"] = row(v, "8g8r", s, (scale_of or episodes_of)(v, s))
     path = tmp_path / "transfer_sweep.json"
-    path.write_text(json.dumps({"targets": {}, "runs": runs}))
+    path.write_text(json.dumps(doc))
     return path
 
 
@@ -43,13 +49,47 @@ def test_the_pick_is_the_smallest_median_over_the_tuning_seeds(tmp_path):
 
 def test_an_incomplete_sweep_is_refused_with_the_command_that_completes_it(tmp_path):
     path = sweep_file(tmp_path, lambda v, s: None, skip={("maac_phase250", 11)})
-    with pytest.raises(SystemExit, match="lacks 1 of its 16 runs.*maac_phase250 seed 11"
+    with pytest.raises(SystemExit, match="lacks 1 of its 16 runs at 3g3r.*maac_phase250 seed 11"
                                          ".*join_probes"):
         tuned_transfer("maac_tuned", path)
     # MATD3 + Attention's part of the same sweep is complete
     assert tuned_transfer("matd3_attention_tuned", path)["variant"].startswith("matd3_")
     with pytest.raises(ValueError, match="'maac' is not a tuned transfer"):
         tuned_transfer("maac", path)
+
+
+def test_one_setting_serves_both_sizes_the_best_at_3g3r_loses_if_it_breaks_at_8g8r(
+        tmp_path):
+    # RoMA's case: the best at 3g3r (bound, lr 3e-2) collapses at 8g8r; the second holds
+    at_3g3r = {"parallel_bound_lr3e-2": 100, "parallel_lr3e-2": 150, "parallel": 200}
+    path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
+                      scale_of=lambda v, s: None if v == "parallel_bound_lr3e-2" else 100)
+    doc = json.loads(path.read_text())
+    assert finalists(doc, "few_shot") == ["parallel_bound_lr3e-2", "parallel_lr3e-2"]
+    over = pick_over_sizes(doc)["few_shot"]
+    assert over["pick"] == "parallel_lr3e-2"
+    assert over["finalists"]["parallel_bound_lr3e-2"] == {
+        "worst_median_episodes_to_target": 1500.0, "lower_bound": True,
+        "worst_median_max_old_agents_drift": 0.5}
+    # the baselines by the same rule
+    at_3g3r = {"maac_phase250": 300, "maac_phase500": 400}
+    path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
+                      scale_of=lambda v, s: {"maac_phase250": 1400, "maac_phase500": 900}.get(v))
+    assert tuned_transfer("maac_tuned", path)["variant"] == "maac_phase500"
+
+
+def test_a_sweep_without_its_finalists_at_8g8r_is_refused(tmp_path):
+    path = sweep_file(tmp_path, lambda v, s: None)
+    doc = json.loads(path.read_text())
+    del doc["runs"][next(k for k in doc["runs"] if k.startswith("maac_") and "/8g8r/11" in k)]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(SystemExit, match="maac_tuned needs its finalists at 8g8r.*lacks 1"):
+        tuned_transfer("maac_tuned", path)
+    assert "maac" not in pick_over_sizes(doc)
+    # before the 3g3r sweep is whole there are no finalists to run
+    del doc["runs"]["maac_phase100/3g3r/10"]
+    with pytest.raises(SystemExit, match="maac's finalists need its whole 3g3r sweep"):
+        finalists(doc, "maac")
 
 
 def test_tuned_methods_are_join_methods_that_take_join_settings():

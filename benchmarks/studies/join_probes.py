@@ -4,6 +4,8 @@
         --variants parallel parallel_bound --cap 600
     python -m benchmarks.studies.join_probes --sizes 3g3r --seeds 10 11 --cap 1500 \
         --variants sweep --out benchmarks/results/transfer_sweep.json
+    python -m benchmarks.studies.join_probes --sizes 8g8r --seeds 10 11 --cap 1500 \
+        --variants finalists --out benchmarks/results/transfer_sweep.json
 
 Each probe is one join run of the reproduction harness (`reproduce_runs.join_run`:
 the same pretrained 2g2r model, the same measure with references fixed at the join, the
@@ -65,6 +67,12 @@ SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac
          "parallel_bound_lr1e-3"]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
 PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
+#: One setting must serve every size: every lever runs at `SWEEP_SIZE`, and each method's
+#: `FINALISTS` best there (`picks`'s order) run again at `SCALE_SIZE` on the same seeds
+#: (``--variants finalists``); the pick is the finalist whose worst size is best
+#: (`pick_over_sizes`). A 3g3r-only pick did not carry to 8g8r: RoMA's bound at lr 3e-2 was
+#: the 3g3r pick and collapsed at 8g8r (join_probes.json). The same for every method.
+SWEEP_SIZE, SCALE_SIZE, FINALISTS = "3g3r", "8g8r", 2
 OUT = RESULTS / "join_probes.json"
 
 
@@ -126,10 +134,61 @@ def picks(doc: dict) -> dict:
                 "median_max_old_agents_drift": float(np.median(drift)) if drift else None}
         if not table:
             continue
-        best = min(table, key=lambda v: (table[v]["median_episodes_to_target"],
-                                         table[v]["median_max_old_agents_drift"] or 0.0, v))
-        out.setdefault(size, {})[method] = {"pick": best, "variants": table,
+        ranked = sorted(table, key=lambda v: (table[v]["median_episodes_to_target"],
+                                              table[v]["median_max_old_agents_drift"] or 0.0,
+                                              v))
+        out.setdefault(size, {})[method] = {"pick": ranked[0], "ranked": ranked,
+                                            "variants": table,
                                             "paper_faithful": PAPER_FAITHFUL.get(method)}
+    return out
+
+
+def finalists(doc: dict, method: str) -> list[str]:
+    """``method``'s `FINALISTS` best variants at `SWEEP_SIZE` (those `pick_over_sizes`
+    chooses from), once every one of its sweep variants ran there on every seed."""
+    missing = missing_sweep_runs(doc, method)
+    if missing:
+        raise SystemExit(f"{method}'s finalists need its whole {SWEEP_SIZE} sweep; "
+                         f"{len(missing)} runs missing (e.g. {missing[0][0]} seed "
+                         f"{missing[0][1]})")
+    return picks(doc)[SWEEP_SIZE][method]["ranked"][:FINALISTS]
+
+
+def missing_sweep_runs(doc: dict, method: str, seeds=None) -> list[tuple[str, int]]:
+    """(variant, seed) of ``method``'s sweep that ``doc`` lacks at `SWEEP_SIZE`."""
+    seeds = seeds or sorted({r["seed"] for r in doc["runs"].values()}) or [None]
+    have = {(r["variant"], r["seed"]) for r in doc["runs"].values()
+            if r["size"] == SWEEP_SIZE}
+    return sorted({(v, s) for v in SWEEP if VARIANTS[v][0] == method for s in seeds} - have)
+
+
+def pick_over_sizes(doc: dict) -> dict:
+    """Per method, the one setting for every size: among its finalists that ran on every
+    seed at both `SWEEP_SIZE` and `SCALE_SIZE`, the smallest worst-size median of episodes
+    to target (not reached: at the cap, a lower bound), ties to the smaller worst-size
+    drift. Methods without their finalists' `SCALE_SIZE` runs are left out."""
+    by_size = picks(doc)
+    out = {}
+    for method in sorted({r["method"] for r in doc["runs"].values()}):
+        sweep, scale = (by_size.get(s, {}).get(method) for s in (SWEEP_SIZE, SCALE_SIZE))
+        if sweep is None or scale is None or missing_sweep_runs(doc, method):
+            continue
+        candidates = [v for v in sweep["ranked"][:FINALISTS] if v in scale["variants"]
+                      and scale["variants"][v]["seeds"] == sweep["variants"][v]["seeds"]]
+        if len(candidates) < FINALISTS:
+            continue
+        table = {v: {"worst_median_episodes_to_target": max(
+                        t["variants"][v]["median_episodes_to_target"] for t in (sweep, scale)),
+                     "lower_bound": any(t["variants"][v]["lower_bound"]
+                                        for t in (sweep, scale)),
+                     "worst_median_max_old_agents_drift": max(
+                        t["variants"][v]["median_max_old_agents_drift"] or 0.0
+                        for t in (sweep, scale))}
+                 for v in candidates}
+        best = min(table, key=lambda v: (table[v]["worst_median_episodes_to_target"],
+                                         table[v]["worst_median_max_old_agents_drift"], v))
+        out[method] = {"pick": best, "finalists": table, "sizes": [SWEEP_SIZE, SCALE_SIZE],
+                       "paper_faithful": PAPER_FAITHFUL.get(method)}
     return out
 
 
@@ -143,7 +202,9 @@ def plot(doc: dict, path: Path) -> None:
     if not sizes:
         return
     fig, axes = plt.subplots(len(sizes), 1, figsize=(11, 4.2 * len(sizes)), squeeze=False)
-    chosen = {v["pick"] for by_m in doc.get("picks", {}).values() for v in by_m.values()}
+    chosen = {v["pick"] for v in doc.get("pick_over_sizes", {}).values()}
+    best_at = {size: {v["pick"] for v in by_m.values()}
+               for size, by_m in doc.get("picks", {}).items()}
     for ax, size in zip(axes[:, 0], sizes, strict=True):
         runs = [r for r in doc["runs"].values() if r["size"] == size]
         method_of = {r["variant"]: r["method"] for r in runs}
@@ -158,13 +219,15 @@ def plot(doc: dict, path: Path) -> None:
                            facecolors=colour if reached else "none", edgecolors=colour)
         ax.set_xlim(-0.6, len(variants) - 0.4)
         ax.set_xticks(range(len(variants)))
-        ax.set_xticklabels([("* " if v in chosen else "") + v for v in variants],
+        ax.set_xticklabels([("* " if v in chosen else "")
+                            + ("+ " if v in best_at.get(size, ()) else "") + v
+                            for v in variants],
                            rotation=60, ha="right", fontsize=8)
         ax.set_yscale("log")
         ax.set_ylabel("episodes to target (held)")
         ax.set_title(f"{size}: transfer sweep on tuning seeds "
                      f"{sorted({r['seed'] for r in runs})} (hollow: not reached by the cap, "
-                     "a lower bound; *: picked)", fontsize=9)
+                     "a lower bound; +: best at this size; *: picked over sizes)", fontsize=9)
     save(fig, path.with_suffix(".png"))
 
 
@@ -205,7 +268,9 @@ def main(argv=None):
     p.add_argument("--sizes", nargs="+", default=["3g3r", "8g8r"])
     p.add_argument("--seeds", type=int, nargs="+", default=[10])
     p.add_argument("--variants", nargs="+", default=["parallel", "parallel_bound"],
-                   choices=[*VARIANTS, "sweep"])
+                   choices=[*VARIANTS, "sweep", "finalists"],
+                   help="sweep: every lever of every method; finalists: each method's "
+                        f"{FINALISTS} best at {SWEEP_SIZE} (run them at {SCALE_SIZE})")
     p.add_argument("--cap", type=int, default=600)
     p.add_argument("--eval-every", type=int, default=50)
     p.add_argument("--eval-episodes", type=int, default=200,
@@ -224,9 +289,15 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.plot_only:                     # reads the file, writes only the PNG
         doc = json.loads(Path(args.out).read_text())
-        return plot({**doc, "picks": picks(doc)}, Path(args.out))
+        return plot({**doc, "picks": picks(doc), "pick_over_sizes": pick_over_sizes(doc)},
+                    Path(args.out))
     if "sweep" in args.variants:
         args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
+    if "finalists" in args.variants:       # from the file's finished SWEEP_SIZE sweep
+        doc = merge(Path(args.out), lambda d: None)
+        args.variants = [v for v in args.variants if v != "finalists"] + [
+            v for method in dict.fromkeys(VARIANTS[v][0] for v in SWEEP)
+            for v in finalists(doc, method)]
     if any(s in (0, 1, 2) for s in args.seeds):
         p.error("seeds 0, 1 and 2 are the report seeds; probe on tuning seeds (10, 11)")
     set_env_defaults()
@@ -262,7 +333,9 @@ def main(argv=None):
                                                          "team_score", "old_agents_drift")}
                                  for pt in run["curve"]]}
                 merge(out, lambda d, _k=key, _r=row: (d["runs"].__setitem__(_k, _r),
-                                                       d.__setitem__("picks", picks(d))))
+                                                       d.update(picks=picks(d),
+                                                                pick_over_sizes=
+                                                                pick_over_sizes(d))))
                 print(f"[probe {key}] {json.dumps({k: row[k] for k in row if k != 'curve'})}",
                       flush=True)
     plot(merge(out, lambda d: None), out)
