@@ -7,8 +7,13 @@ import pytest
 
 from benchmarks.reproduction import reproduce_runs
 from benchmarks.reproduction.tuned_transfer import tuned_transfer
-from benchmarks.studies.join_probes import (SWEEP, VARIANTS, finalists, missing_sweep_runs,
-                                            pick_over_sizes)
+from benchmarks.studies.join_probes import (
+    SWEEP,
+    VARIANTS,
+    finalists,
+    missing_sweep_runs,
+    pick_over_sizes,
+)
 
 
 def sweep_file(tmp_path, episodes_of, skip=(), scale_of=None):

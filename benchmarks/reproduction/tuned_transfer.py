@@ -34,8 +34,13 @@ def tuned_transfer(method: str, path: Path | None = None) -> dict:
     """{"variant", "settings", "sweep_sha256"} of ``method``'s pick (a ``<method>_tuned``
     name) in ``path`` (default `SWEEP_FILE`); exits naming the commands that complete the
     sweep where it is incomplete."""
-    from benchmarks.studies.join_probes import (SCALE_SIZE, SWEEP_SIZE, finalists,
-                                                missing_sweep_runs, pick_over_sizes)
+    from benchmarks.studies.join_probes import (
+        SCALE_SIZE,
+        SWEEP_SIZE,
+        finalists,
+        missing_sweep_runs,
+        pick_over_sizes,
+    )
 
     path = SWEEP_FILE if path is None else path
 
