@@ -293,11 +293,15 @@ def main(argv=None):
                     Path(args.out))
     if "sweep" in args.variants:
         args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
-    if "finalists" in args.variants:       # from the file's finished SWEEP_SIZE sweep
+    if "finalists" in args.variants:       # of the methods whose SWEEP_SIZE sweep is whole
         doc = merge(Path(args.out), lambda d: None)
+        methods = list(dict.fromkeys(VARIANTS[v][0] for v in SWEEP))
+        ready = [m for m in methods if not missing_sweep_runs(doc, m)]
+        for method in sorted(set(methods) - set(ready)):
+            print(f"[probe] {method}: no finalists yet, its {SWEEP_SIZE} sweep lacks "
+                  f"{len(missing_sweep_runs(doc, method))} runs", flush=True)
         args.variants = [v for v in args.variants if v != "finalists"] + [
-            v for method in dict.fromkeys(VARIANTS[v][0] for v in SWEEP)
-            for v in finalists(doc, method)]
+            v for method in ready for v in finalists(doc, method)]
     if any(s in (0, 1, 2) for s in args.seeds):
         p.error("seeds 0, 1 and 2 are the report seeds; probe on tuning seeds (10, 11)")
     set_env_defaults()
