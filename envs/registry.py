@@ -51,11 +51,13 @@ def make_env(name: str, **env_config) -> TeamParticleEnv:
 def make_rllib_env(name: str, env_config) -> RLlibTeamEnv:  # noqa: F821
     from .rllib_adapter import RLlibParallelEnv, RLlibTeamEnv
 
-    # `env_config` is RLlib's EnvContext (a dict with `worker_index` as an attribute).
-    worker = getattr(env_config, "worker_index", None) or 0
+    # `env_config` is RLlib's EnvContext (a dict with `worker_index` as an attribute): it
+    # numbers the runner's copies (`rllib_adapter.copy_index`).
+    context = env_config if hasattr(env_config, "worker_index") else None
     if name in MPE2_SCENARIOS:
-        return RLlibParallelEnv(make_mpe2_env(name, **dict(env_config or {})), worker)
-    return RLlibTeamEnv(make_env(name, **dict(env_config or {})), worker_index=worker)
+        return RLlibParallelEnv(make_mpe2_env(name, **dict(env_config or {})),
+                                env_context=context)
+    return RLlibTeamEnv(make_env(name, **dict(env_config or {})), env_context=context)
 
 
 def _creator(name):

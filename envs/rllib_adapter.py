@@ -17,18 +17,39 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from .base import TeamParticleEnv
 
-# Adapters created in this process, in order (see `_derive_seed`).
+# Adapters created in this process without an env context, in order (see `copy_index`).
 _instance_counter = itertools.count()
+
+
+def copy_index(env_context) -> int:
+    """Which copy of its env runner's vector env an adapter is, counted on the env context.
+
+    RLlib's `MultiAgentEnvRunner.make_env` (ray 2.60) hands one fresh `EnvContext` to
+    every copy it builds and no vector index (``vector_index`` is always 0), so the copies
+    number themselves on that object: copy i of runner w is the same whatever the process
+    built before (a second algorithm in one process plays the same episodes as the first).
+    """
+    index = getattr(env_context, "_rllib_roma_copies", 0)
+    env_context._rllib_roma_copies = index + 1
+    return index
 
 
 class RLlibParallelEnv(MultiAgentEnv):
     """Any PettingZoo ParallelEnv, its ``possible_agents`` order kept; an env that declares
-    entity tokens (`entity_token_spec`, found through ``par_env``) trains with RoMA."""
+    entity tokens (`entity_token_spec`, found through ``par_env``) trains with RoMA.
 
-    def __init__(self, par_env, worker_index: int = 0):
+    Pass RLlib's ``env_context`` (the env creator's argument): it gives the runner's index
+    and the copy's (`copy_index`), which salt the env's seeds. Without it the copies are
+    numbered in the order this process built them, so a seeded run then depends on what the
+    process ran before."""
+
+    def __init__(self, par_env, worker_index: int = 0, *, env_context=None):
         super().__init__()
         self.par_env = par_env
-        self._seed_salt = (int(worker_index), next(_instance_counter))
+        if env_context is not None and hasattr(env_context, "worker_index"):
+            self._seed_salt = (int(env_context.worker_index or 0), copy_index(env_context))
+        else:
+            self._seed_salt = (int(worker_index), next(_instance_counter))
         self.possible_agents = list(par_env.possible_agents)
         self.agents = list(getattr(par_env, "agents", None) or [])   # mpe2: only after reset
         self.observation_spaces = {a: par_env.observation_space(a) for a in self.possible_agents}
@@ -45,8 +66,10 @@ class RLlibParallelEnv(MultiAgentEnv):
         (`check_multiagent_environments`, ray 2.60) and, without ``config.seed``, the env
         runner never seeds again: the ``num_envs_per_env_runner`` copies (and all remote runners)
         would
-        then play identical episodes. Mixing in the worker index and this adapter's
-        creation index keeps seeded runs reproducible and the copies independent.
+        then play identical episodes; with it, RLlib seeds copy i of runner w with
+        ``seed + w + i``, so copy 1 of runner 0 and copy 0 of runner 1 would. Mixing in the
+        worker index and the copy's index (`copy_index`) keeps seeded runs reproducible
+        and the copies independent.
         """
         if seed is None:
             return None

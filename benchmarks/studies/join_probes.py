@@ -244,10 +244,10 @@ def merge(path: Path, update) -> dict:
 
 
 def worker(args) -> None:
-    """One run in a process of its own (``--worker join:VARIANT`` or ``level:old``): a run
-    in a process that ran others before differs from the same run in a fresh one (the env
-    adapters' seed salt counts the adapters a process has built,
-    `envs.rllib_adapter._instance_counter`), so a sweep's rows would depend on its order."""
+    """One run in a process of its own (``--worker join:VARIANT`` or ``level:old``), as
+    `reproduce.py` does: a run that followed others in one process differed from the same
+    run in a fresh one (the env adapters numbered their copies per process; fixed since,
+    `envs.rllib_adapter.copy_index`), and a fresh process keeps anything of that kind out."""
     from benchmarks.reproduction.reproduce_runs import join_run, old_agent_level
 
     init_worker()

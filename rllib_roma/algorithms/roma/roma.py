@@ -288,9 +288,9 @@ class RoMAConfig(AlgorithmConfig):
         (``extra_env_config``: on top of ``env_config``, e.g. to validate a schedule).
 
         Built once per creator and env config in a process (`_PROBE_ENVS`): a probe is
-        only read, and the bundled envs salt their seeds with how many envs the process
-        built before (`RLlibParallelEnv`), so a seeded run must not depend on how often
-        its config asked for one.
+        only read, and an adapter built without RLlib's env context salts its seeds with
+        how many envs the process built before (`RLlibParallelEnv`), so a seeded run must
+        not depend on how often its config asked for one.
         """
         from ray.tune.registry import ENV_CREATOR, _global_registry
 
