@@ -7,16 +7,19 @@ it), against the starts the label-free search can choose from.
 Per size, from the seed's pretrained 2g2r RoMA model, before any gradient step, on the
 measure's fixed references (200 confirm episodes): ``mean`` (every newcomer at the mean of
 all agents, the join's start), ``own_team_medoid`` (each wears the first old agent of its
-team: a clone), ``own_team_spread`` (each wears its team's old agents in turn: fewer exact
-clones of one agent), ``other_team`` (each wears an old agent of the other team). If even
+team: a clone), ``own_team_second`` (its team's second old agent), ``own_team_spread``
+(each wears its team's old agents in turn: fewer exact clones of one agent),
+``other_team`` (each wears an old agent of the other team). If even
 the label-picked copies stay below the target, no choice among the copies reaches it and the
-gap must come from the gradient phase. Writes ``benchmarks/results/start_oracle.json``.
+gap must come from the gradient phase. Writes ``benchmarks/results/start_oracle.json``
+(``--out``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from benchmarks.lib import RESULTS
 from benchmarks.lib.metadata import base_metadata
@@ -59,6 +62,7 @@ def main(argv=None):
     p.add_argument("--sizes", nargs="+", default=["3g3r", "8g8r"])
     p.add_argument("--seed", type=int, default=10)
     p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--out", default=str(RESULTS / "start_oracle.json"))
     args = p.parse_args(argv)
     set_env_defaults()
     init_worker()
@@ -66,7 +70,7 @@ def main(argv=None):
     from benchmarks.lib.models import pretrained
 
     out = {**base_metadata(), "seed": args.seed, "episodes": args.episodes, "sizes": {}}
-    path = RESULTS / "start_oracle.json"
+    path = Path(args.out)
     for size in args.sizes:
         g, r = team_sizes(size)
         algo = pretrained("RoMA", args.seed, 4, {"new_agent_init": "all_mean",
@@ -84,6 +88,7 @@ def main(argv=None):
             starts = {
                 "mean": {a: ["green_0", "green_1", "red_0", "red_1"] for a in newcomers},
                 "own_team_medoid": {a: [OLD[team[a]][0]] for a in newcomers},
+                "own_team_second": {a: [OLD[team[a]][1]] for a in newcomers},
                 "own_team_spread": {a: [OLD[team[a]][i % 2]]
                                     for i, a in enumerate(newcomers)},
                 "other_team": {a: [OLD[other[team[a]]][0]] for a in newcomers}}
