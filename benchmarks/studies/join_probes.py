@@ -42,8 +42,10 @@ VARIANTS = {
     "parallel_lr1e-3": ("few_shot", {"few_shot_lr": 1e-3}),
     "parallel_lr3e-2": ("few_shot", {"few_shot_lr": 3e-2}),
     "parallel_lr1e-1": ("few_shot", {"few_shot_lr": 1e-1}),
-    # 1e-1 reached first on seed 10 of today's models: the grid's edge gets the next point
+    # 1e-1, then 3e-1 reached first on seed 10 of today's models: the grid's edge gets the
+    # next point
     "parallel_lr3e-1": ("few_shot", {"few_shot_lr": 3e-1}),
+    "parallel_lr1": ("few_shot", {"few_shot_lr": 1.0}),
     "parallel_bound_lr3e-2": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-2}),
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
@@ -64,8 +66,8 @@ for _method, (_name, _lr) in HIGHER_LR.items():
 #: The baselines first (their transfer was never tuned), the paper-faithful rows first.
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
                  key=lambda v: ("phase1000" not in v, v)),
-         "parallel", "parallel_bound", "parallel_lr3e-1", "parallel_lr1e-1", "parallel_lr3e-2",
-         "parallel_lr3e-3",
+         "parallel", "parallel_bound", "parallel_lr1", "parallel_lr3e-1", "parallel_lr1e-1",
+         "parallel_lr3e-2", "parallel_lr3e-3",
          "parallel_bound_lr3e-2", "parallel_bound_lr3e-3", "parallel_lr1e-3",
          "parallel_bound_lr1e-3"]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
