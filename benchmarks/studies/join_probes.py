@@ -46,6 +46,11 @@ VARIANTS = {
     # next point
     "parallel_lr3e-1": ("few_shot", {"few_shot_lr": 3e-1}),
     "parallel_lr1": ("few_shot", {"few_shot_lr": 1.0}),
+    # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
+    "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                           "few_shot_lr": 3e-1}),
+    "parallel_bound_lr1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                        "few_shot_lr": 1.0}),
     "parallel_bound_lr3e-2": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-2}),
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
@@ -67,7 +72,7 @@ for _method, (_name, _lr) in HIGHER_LR.items():
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
                  key=lambda v: ("phase1000" not in v, v)),
          "parallel", "parallel_bound", "parallel_lr1", "parallel_lr3e-1", "parallel_lr1e-1",
-         "parallel_lr3e-2", "parallel_lr3e-3",
+         "parallel_lr3e-2", "parallel_lr3e-3", "parallel_bound_lr1", "parallel_bound_lr3e-1",
          "parallel_bound_lr3e-2", "parallel_bound_lr3e-3", "parallel_lr1e-3",
          "parallel_bound_lr1e-3"]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
