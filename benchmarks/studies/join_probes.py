@@ -46,6 +46,7 @@ VARIANTS = {
     # next point
     "parallel_lr3e-1": ("few_shot", {"few_shot_lr": 3e-1}),
     "parallel_lr1": ("few_shot", {"few_shot_lr": 1.0}),
+    "parallel_lr3": ("few_shot", {"few_shot_lr": 3.0}),      # lr 1: 152 / 152, the edge
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
@@ -71,10 +72,8 @@ for _method, (_name, _lr) in HIGHER_LR.items():
 #: The baselines first (their transfer was never tuned), the paper-faithful rows first.
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
                  key=lambda v: ("phase1000" not in v, v)),
-         "parallel", "parallel_bound", "parallel_lr1", "parallel_lr3e-1", "parallel_lr1e-1",
-         "parallel_lr3e-2", "parallel_lr3e-3", "parallel_bound_lr1", "parallel_bound_lr3e-1",
-         "parallel_bound_lr3e-2", "parallel_bound_lr3e-3", "parallel_lr1e-3",
-         "parallel_bound_lr1e-3"]
+         # RoMA's levers: the parallel search's lr and bound (the sequential one is v0.4's)
+         *(v for v in VARIANTS if v.startswith("parallel"))]
 #: The paper-faithful transfer (a 1000-episode frozen phase at the default lr).
 PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_phase1000"}
 #: One setting must serve every size: every lever runs at `SWEEP_SIZE`, and each method's
