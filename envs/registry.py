@@ -52,12 +52,11 @@ def make_rllib_env(name: str, env_config) -> RLlibTeamEnv:  # noqa: F821
     from .rllib_adapter import RLlibParallelEnv, RLlibTeamEnv
 
     # `env_config` is RLlib's EnvContext (a dict with `worker_index` as an attribute): it
-    # numbers the runner's copies (`rllib_adapter.copy_index`).
-    context = env_config if hasattr(env_config, "worker_index") else None
+    # numbers the runner's copies (`rllib_adapter.copy_index`); a plain dict does not.
     if name in MPE2_SCENARIOS:
         return RLlibParallelEnv(make_mpe2_env(name, **dict(env_config or {})),
-                                env_context=context)
-    return RLlibTeamEnv(make_env(name, **dict(env_config or {})), env_context=context)
+                                env_context=env_config)
+    return RLlibTeamEnv(make_env(name, **dict(env_config or {})), env_context=env_config)
 
 
 def _creator(name):

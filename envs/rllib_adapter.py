@@ -46,7 +46,7 @@ class RLlibParallelEnv(MultiAgentEnv):
     def __init__(self, par_env, worker_index: int = 0, *, env_context=None):
         super().__init__()
         self.par_env = par_env
-        if env_context is not None and hasattr(env_context, "worker_index"):
+        if hasattr(env_context, "worker_index"):           # RLlib's EnvContext
             self._seed_salt = (int(env_context.worker_index or 0), copy_index(env_context))
         else:
             self._seed_salt = (int(worker_index), next(_instance_counter))
