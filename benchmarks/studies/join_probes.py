@@ -47,6 +47,14 @@ VARIANTS = {
     "parallel_lr3e-1": ("few_shot", {"few_shot_lr": 3e-1}),
     "parallel_lr1": ("few_shot", {"few_shot_lr": 1.0}),
     "parallel_lr3": ("few_shot", {"few_shot_lr": 3.0}),      # lr 1: 152 / 152, the edge
+    # The search decides at episode 100, so the first point after any phase step is 152:
+    # no run can reach ≤ 150 unless its start alone crosses. A 50-episode search is the
+    # one way under it (at 8g8r 48 own episodes chose 8/12 right on the old models,
+    # start_signal_crn_greedy_seed*.json), at the two best lrs.
+    "parallel_lr1_search50": ("few_shot", {"few_shot_lr": 1.0,
+                                           "init_search_total_episodes": 50}),
+    "parallel_lr3e-1_search50": ("few_shot", {"few_shot_lr": 3e-1,
+                                              "init_search_total_episodes": 50}),
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
