@@ -66,13 +66,19 @@ def test_an_incomplete_sweep_is_refused_with_the_command_that_completes_it(tmp_p
 def test_one_setting_serves_both_sizes_the_best_at_3g3r_loses_if_it_breaks_at_8g8r(
         tmp_path):
     # RoMA's case: the best at 3g3r (bound, lr 3e-2) collapses at 8g8r; the second holds
-    at_3g3r = {"parallel_bound_lr3e-2": 100, "parallel_lr3e-2": 150, "parallel": 200}
+    at_3g3r = {"parallel_bound_lr3e-2": 100, "parallel_lr3e-2": 150, "parallel": 200,
+               "parallel_lr1": 250}
     path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
                       scale_of=lambda v, s: None if v == "parallel_bound_lr3e-2" else 100)
     doc = json.loads(path.read_text())
-    assert finalists(doc, "few_shot") == ["parallel_bound_lr3e-2", "parallel_lr3e-2"]
+    assert finalists(doc, "few_shot") == ["parallel_bound_lr3e-2", "parallel_lr3e-2",
+                                          "parallel"]
     over = pick_over_sizes(doc)["few_shot"]
     assert over["pick"] == "parallel_lr3e-2"
+    # the third finalist wins where the first two both break at 8g8r
+    path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
+                      scale_of=lambda v, s: 100 if v == "parallel" else None)
+    assert pick_over_sizes(json.loads(path.read_text()))["few_shot"]["pick"] == "parallel"
     assert over["finalists"]["parallel_bound_lr3e-2"] == {
         "worst_median_episodes_to_target": 1500.0, "lower_bound": True,
         "worst_median_max_old_agents_drift": 0.5}

@@ -89,7 +89,10 @@ PAPER_FAITHFUL = {"matd3_attention": "matd3_attention_phase1000", "maac": "maac_
 #: (``--variants finalists``); the pick is the finalist whose worst size is best
 #: (`pick_over_sizes`). A 3g3r-only pick did not carry to 8g8r: RoMA's bound at lr 3e-2 was
 #: the 3g3r pick and collapsed at 8g8r (join_probes.json). The same for every method.
-SWEEP_SIZE, SCALE_SIZE, FINALISTS = "3g3r", "8g8r", 2
+#: Three, not two: RoMA's two best at 3g3r were both lr 1 (with a 100- and a 50-episode
+#: search) and both fell at 8g8r, so two finalists left one lr to choose from. Raised for
+#: every method before any baseline finalist ran.
+SWEEP_SIZE, SCALE_SIZE, FINALISTS = "3g3r", "8g8r", 3
 OUT = RESULTS / "join_probes.json"
 
 
