@@ -30,12 +30,16 @@ from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
+#: The rows without an lr ran at v0.4's default few_shot_lr 1e-2, pinned here since the
+#: sweep made 3e-1 the default.
 VARIANTS = {
-    "parallel": ("few_shot", {}),
-    "sequential": ("few_shot", {"init_search_design": "sequential"}),
-    "parallel_bound": ("few_shot", {"newcomer_embedding_bound": "old_agents_range"}),
+    "parallel": ("few_shot", {"few_shot_lr": 1e-2}),
+    "sequential": ("few_shot", {"init_search_design": "sequential", "few_shot_lr": 1e-2}),
+    "parallel_bound": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
+                                    "few_shot_lr": 1e-2}),
     "sequential_bound": ("few_shot", {"init_search_design": "sequential",
-                                      "newcomer_embedding_bound": "old_agents_range"}),
+                                      "newcomer_embedding_bound": "old_agents_range",
+                                      "few_shot_lr": 1e-2}),
     "parallel_lr3e-3": ("few_shot", {"few_shot_lr": 3e-3}),
     "parallel_bound_lr3e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-3}),

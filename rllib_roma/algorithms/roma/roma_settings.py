@@ -190,8 +190,10 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "differ by the options worn, not by the placements (8g8r, 100 episodes: 12/12 "
       "newcomers right on seeds 10 and 11, against 8/12 and 8/12 without; "
       "benchmarks/results/start_signal_*.json)"),
-    S("few_shot_lr", 1e-2, optional(number_above(0), "actor_lr / critic_lr"),
-      "learning rate of the joining agents' own parameters in the phase"),
+    S("few_shot_lr", 3e-1, optional(number_above(0), "actor_lr / critic_lr"),
+      "learning rate of the joining agents' own parameters in the phase (picked by issue "
+      "30's sweep on tuning seeds 10/11, benchmarks/results/transfer_sweep.json; 1e-2 "
+      "before)"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),
