@@ -262,6 +262,22 @@ def test_few_shot_lr_applies_to_the_newcomer_during_the_phase_only(ray_session):
         algo.stop()
 
 
+@pytest.mark.parametrize("full_up_to, lr", [(1, 0.01), (2, 0.02), (None, 0.02)])
+def test_few_shot_lr_is_shared_out_among_more_newcomers_than_full_up_to(ray_session,
+                                                                       full_up_to, lr):
+    algo = config(few_shot_lr=0.02, few_shot_lr_full_up_to=full_up_to, few_shot_episodes=4,
+                  new_agent_init="all_mean").build_algo()
+    try:
+        lrn = local_learner(algo)
+        new = algo.add_agents("green", 2)
+        assert len(new) == 2
+        for mid in new:
+            for net in ("policy", "critic"):
+                assert {g["lr"] for g in lrn.get_optimizer(mid, net).param_groups} == {lr}
+    finally:
+        algo.stop()
+
+
 def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypatch):
     algo = config(few_shot_episodes=1000, new_agent_init="all_mean").build_algo()
     try:
@@ -290,6 +306,7 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
 @pytest.mark.parametrize("bad, match", [
     ({"few_shot_lr": 0}, r"few_shot_lr=0 is not allowed"),
     ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
+    ({"few_shot_lr_full_up_to": 0}, r"few_shot_lr_full_up_to=0 is not allowed"),
     ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
     ({"init_search_design": "fast"}, r"init_search_design='fast' is not allowed.*"
                                      r"\['parallel', 'sequential'\]"),

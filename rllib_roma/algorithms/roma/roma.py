@@ -216,6 +216,7 @@ class RoMAConfig(AlgorithmConfig):
         init_search_explore: bool = NotProvided,
         init_search_common_seeds: bool = NotProvided,
         few_shot_lr: float | None = NotProvided,
+        few_shot_lr_full_up_to: int | None = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         remove_module_after_episodes: int | None = NotProvided,
@@ -585,6 +586,14 @@ class RoMA(Algorithm):
                                  inference_only=inference_only,
                                  module_class=self.config.module_classes()[1])
 
+    def _few_shot_lr(self, trainable) -> float | None:
+        """The phase's lr for the agents in ``trainable``: `few_shot_lr`, scaled down by
+        `few_shot_lr_full_up_to` / their number where more of them learn at once."""
+        lr, full_up_to = self.config.few_shot_lr, self.config.few_shot_lr_full_up_to
+        if lr is None or full_up_to is None or not trainable or len(trainable) <= full_up_to:
+            return lr
+        return lr * full_up_to / len(trainable)
+
     def _apply_roster_change(self, change) -> None:
         """Carries a `RosterChange` that `DynamicAgents` made: to the learner(s), the
         driver's config and every env runner (`roster_sync`), then removals and the
@@ -596,7 +605,7 @@ class RoMA(Algorithm):
             specs = {aid: self._agent_spec(inference_only=False)
                      for aid in change.new_agents}
             weights = apply_to_learners(self.learner_group, change, specs,
-                                        self.config.few_shot_lr,
+                                        self._few_shot_lr(change.trainable),
                                         configs=(self.config, self.learner_group.config))
         if change.members is not None:
             set_env_config(self.config, {**self.config.env_config,

@@ -194,6 +194,11 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "learning rate of the joining agents' own parameters in the phase (picked by issue "
       "30's sweep on tuning seeds 10/11, benchmarks/results/transfer_sweep.json; 1e-2 "
       "before)"),
+    S("few_shot_lr_full_up_to", None, optional(int_at_least(1), "few_shot_lr for any "
+      "number"), "while more agents learn in a phase than this, each one's lr is "
+      "few_shot_lr x this / their number: every newcomer's embedding is an input to all "
+      "agents, so n of them move the others' inputs about n times as far (lr 1 held at "
+      "3g3r, 2 newcomers, and blew up at 8g8r, 12)"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),
