@@ -72,6 +72,9 @@ VARIANTS = {
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 1e-3}),
 }
+#: RoMA's rows before few_shot_lr_full_up_to ran without it, pinned since it is on by default.
+for _method, _settings in VARIANTS.values():
+    _settings.setdefault("few_shot_lr_full_up_to", None)
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
 #: parts that train in it: their own actor_lr / critic_lr (None; the paper-faithful row)
 #: or about 3x it. MATD3Attention's own is 3e-3 (its parity sweep), so its higher lr is

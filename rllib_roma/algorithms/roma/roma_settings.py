@@ -190,11 +190,11 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "differ by the options worn, not by the placements (8g8r, 100 episodes: 12/12 "
       "newcomers right on seeds 10 and 11, against 8/12 and 8/12 without; "
       "benchmarks/results/start_signal_*.json)"),
-    S("few_shot_lr", 3e-1, optional(number_above(0), "actor_lr / critic_lr"),
-      "learning rate of the joining agents' own parameters in the phase (picked by issue "
-      "30's sweep on tuning seeds 10/11, benchmarks/results/transfer_sweep.json; 1e-2 "
-      "before)"),
-    S("few_shot_lr_full_up_to", None, optional(int_at_least(1), "few_shot_lr for any "
+    S("few_shot_lr", 1.0, optional(number_above(0), "actor_lr / critic_lr"),
+      "learning rate of the joining agents' own parameters in the phase (with "
+      "few_shot_lr_full_up_to=2 picked by issue 30's sweep on tuning seeds 10/11, "
+      "benchmarks/results/transfer_sweep.json; 1e-2 before)"),
+    S("few_shot_lr_full_up_to", 2, optional(int_at_least(1), "few_shot_lr for any "
       "number"), "while more agents learn in a phase than this, each one's lr is "
       "few_shot_lr x this / their number: every newcomer's embedding is an input to all "
       "agents, so n of them move the others' inputs about n times as far (lr 1 held at "
