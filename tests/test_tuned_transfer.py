@@ -75,13 +75,13 @@ def test_one_setting_serves_both_sizes_the_best_at_3g3r_loses_if_it_breaks_at_8g
                                           "parallel"]
     over = pick_over_sizes(doc)["few_shot"]
     assert over["pick"] == "parallel_lr3e-2"
+    assert over["finalists"]["parallel_bound_lr3e-2"] == {
+        "worst_median_episodes_to_target": 1500.0, "lower_bound": True,
+        "worst_median_max_old_agents_drift": 0.5}
     # the third finalist wins where the first two both break at 8g8r
     path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
                       scale_of=lambda v, s: 100 if v == "parallel" else None)
     assert pick_over_sizes(json.loads(path.read_text()))["few_shot"]["pick"] == "parallel"
-    assert over["finalists"]["parallel_bound_lr3e-2"] == {
-        "worst_median_episodes_to_target": 1500.0, "lower_bound": True,
-        "worst_median_max_old_agents_drift": 0.5}
     # the baselines by the same rule
     at_3g3r = {"maac_phase250": 300, "maac_phase500": 400}
     path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),

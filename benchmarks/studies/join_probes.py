@@ -30,16 +30,12 @@ from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
-#: The rows without an lr ran at v0.4's default few_shot_lr 1e-2, pinned here since the
-#: sweep made 3e-1 the default.
 VARIANTS = {
-    "parallel": ("few_shot", {"few_shot_lr": 1e-2}),
-    "sequential": ("few_shot", {"init_search_design": "sequential", "few_shot_lr": 1e-2}),
-    "parallel_bound": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
-                                    "few_shot_lr": 1e-2}),
+    "parallel": ("few_shot", {}),
+    "sequential": ("few_shot", {"init_search_design": "sequential"}),
+    "parallel_bound": ("few_shot", {"newcomer_embedding_bound": "old_agents_range"}),
     "sequential_bound": ("few_shot", {"init_search_design": "sequential",
-                                      "newcomer_embedding_bound": "old_agents_range",
-                                      "few_shot_lr": 1e-2}),
+                                      "newcomer_embedding_bound": "old_agents_range"}),
     "parallel_lr3e-3": ("few_shot", {"few_shot_lr": 3e-3}),
     "parallel_bound_lr3e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-3}),
@@ -72,9 +68,12 @@ VARIANTS = {
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 1e-3}),
 }
-#: RoMA's rows before few_shot_lr_full_up_to ran without it, pinned since it is on by default.
+#: RoMA's variants ran on v0.4's phase lr where they name none (1e-2, not shared out);
+#: pinned, since the sweep moved those defaults.
+V04_PHASE_LR = {"few_shot_lr": 1e-2, "few_shot_lr_full_up_to": None}
 for _method, _settings in VARIANTS.values():
-    _settings.setdefault("few_shot_lr_full_up_to", None)
+    for _key, _value in V04_PHASE_LR.items():
+        _settings.setdefault(_key, _value)
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
 #: parts that train in it: their own actor_lr / critic_lr (None; the paper-faithful row)
 #: or about 3x it. MATD3Attention's own is 3e-3 (its parity sweep), so its higher lr is
