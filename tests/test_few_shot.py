@@ -278,6 +278,75 @@ def test_few_shot_lr_is_shared_out_among_more_newcomers_than_full_up_to(ray_sess
         algo.stop()
 
 
+def _agent_rates(algo, agent_id):
+    """Every rate of ``agent_id``'s optimizers (policy and critic, every group)."""
+    lrn = local_learner(algo)
+    return {g["lr"] for net in ("policy", "critic")
+            for g in lrn.get_optimizer(agent_id, net).param_groups}
+
+
+def _updates(algo):
+    return int(local_learner(algo).module.shared.critic_update_count)
+
+
+def _train_until_updates(algo, n):
+    """Trains until the learner has run ``n`` more updates than now (or fails)."""
+    start = _updates(algo)
+    for _ in range(200):
+        if _updates(algo) - start >= n:
+            return
+        algo.train()
+    raise AssertionError(f"fewer than {n} learner updates in 200 iterations")
+
+
+def warmup_config(**dynamic):
+    return config(few_shot_lr=0.02, few_shot_lr_warmup_updates=5, few_shot_episodes=400,
+                  new_agent_init="all_mean", **dynamic)
+
+
+def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
+    """Update u of a newcomer's phase runs at few_shot_lr x (u + 1) / 5 (2 updates per
+    iteration here: u = 0, 2, 4, ...), then at few_shot_lr; the old agents keep theirs."""
+    algo = warmup_config().build_algo()
+    try:
+        _train_until_updates(algo, 1)                  # learning has started
+        algo.add_agents("green")
+        start, seen = _updates(algo), {}
+        while _updates(algo) - start <= 6:
+            seen[_updates(algo) - start] = _agent_rates(algo, "green_1")
+            assert _agent_rates(algo, "green_0") == {1e-3}
+            algo.train()
+        assert sorted(seen) == [0, 2, 4, 6]
+        assert {u: sorted(r) for u, r in seen.items()} == \
+            {u: [pytest.approx(0.02 * min(1, (u + 1) / 5))] for u in seen}
+    finally:
+        algo.stop()
+
+
+def test_a_restore_mid_warmup_keeps_the_newcomers_place_in_it(ray_session, tmp_path):
+    """A checkpoint two updates into the warm-up restores at 3/5 of the lr (1/5 if the
+    count restarted), and the restored run's rates go on as the original's."""
+    from rllib_roma import RoMA
+    algo = warmup_config().build_algo()
+    try:
+        _train_until_updates(algo, 1)
+        algo.add_agents("green")
+        _train_until_updates(algo, 2)
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+        restored = RoMA.from_checkpoint(path)
+        try:
+            assert sorted(_agent_rates(restored, "green_1")) == \
+                sorted(_agent_rates(algo, "green_1")) == [pytest.approx(0.02 * 3 / 5)]
+            algo.train()
+            restored.train()
+            assert sorted(_agent_rates(restored, "green_1")) == \
+                sorted(_agent_rates(algo, "green_1")) == [pytest.approx(0.02)]
+        finally:
+            restored.stop()
+    finally:
+        algo.stop()
+
+
 def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypatch):
     algo = config(few_shot_episodes=1000, new_agent_init="all_mean").build_algo()
     try:
@@ -307,6 +376,7 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
     ({"few_shot_lr": 0}, r"few_shot_lr=0 is not allowed"),
     ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
     ({"few_shot_lr_full_up_to": 0}, r"few_shot_lr_full_up_to=0 is not allowed"),
+    ({"few_shot_lr_warmup_updates": -1}, r"few_shot_lr_warmup_updates=-1 is not allowed"),
     ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
     ({"init_search_design": "fast"}, r"init_search_design='fast' is not allowed.*"
                                      r"\['parallel', 'sequential'\]"),

@@ -217,6 +217,7 @@ class RoMAConfig(AlgorithmConfig):
         init_search_common_seeds: bool = NotProvided,
         few_shot_lr: float | None = NotProvided,
         few_shot_lr_full_up_to: int | None = NotProvided,
+        few_shot_lr_warmup_updates: int = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         remove_module_after_episodes: int | None = NotProvided,

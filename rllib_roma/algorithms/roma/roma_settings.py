@@ -199,6 +199,10 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "few_shot_lr x this / their number: every newcomer's embedding is an input to all "
       "agents, so n of them move the others' inputs about n times as far (lr 1 held at "
       "3g3r, 2 newcomers, and blew up at 8g8r, 12)"),
+    S("few_shot_lr_warmup_updates", 0, int_at_least(0), "a learning agent's phase lr "
+      "ramps up linearly over its first this-many learner updates in the phase (update "
+      "u at lr x (u + 1) / this; 0: the full lr from the first): Adam's first steps "
+      "move every coordinate by about the lr"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),

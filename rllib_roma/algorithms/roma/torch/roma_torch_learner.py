@@ -45,11 +45,17 @@ from rllib_roma.algorithms.roma.roma_learner import (
 from rllib_roma.algorithms.roma.torch import learner_sync
 
 NETWORKS = ("policy", "critic")
+#: The learner state's entry of each learning agent's updates in a few-shot phase.
+PHASE_UPDATES = "few_shot_phase_updates"
 
 
 class RoMATorchLearner(RoMALearner, TorchLearner):
     #: Slots of the agents that learn in a few-shot phase (None: not in one).
     _few_shot_slots: torch.Tensor | None = None
+    #: The phase's lr for its learning agents (None: their normal rates) and each one's
+    #: learner updates in the phase so far (``few_shot_lr_warmup_updates``; checkpointed).
+    _phase_lr: float | None = None
+    _phase_updates: dict[str, int] | None = None
 
     # ------------------------------------------------------------------ several learners
     @override(TorchLearner)
@@ -157,19 +163,60 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self._few_shot_slots = None if allowed is None else torch.tensor(
             sorted(slot_index[a] for a in allowed), dtype=torch.long)
         for module_id in self.module.keys():
-            train = allowed is None or module_id in allowed
             for name, p in self._named_optimizer_params(module_id):
                 p.requires_grad_(allowed is None or self.trains_in_phase(
                     module_id, name, allowed))
-            if module_id == SHARED_MODULE_ID:
-                continue
-            few_shot_rate = lr is not None and allowed is not None and train
-            for _, optimizer in self.get_optimizers_for_module(module_id):
-                for group in optimizer.param_groups:
-                    group["lr"] = lr if few_shot_rate else group["base_lr"]
+        # An agent that stays in the learning set keeps its update count (a restore
+        # applies the same set again); one that starts learning counts from 0.
+        counts = self._phase_updates or {}
+        self._phase_lr = lr if allowed is not None else None
+        self._phase_updates = {a: counts.get(a, 0) for a in sorted(allowed or ())}
+        self._set_agent_rates()
         self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
             else None
         self.bound_embeddings()
+
+    def _set_agent_rates(self) -> None:
+        """Every agent module's optimizer rates: the phase's lr for its learning agents,
+        warmed up over their first ``few_shot_lr_warmup_updates`` updates; the normal
+        ("base_lr") rates for every other agent."""
+        warmup = self.config.few_shot_lr_warmup_updates
+        updates = self._phase_updates or {}
+        for module_id in self.module.keys():
+            if module_id == SHARED_MODULE_ID:
+                continue
+            rate = None
+            if self._phase_lr is not None and module_id in updates:
+                rate = self._phase_lr * (min(1.0, (updates[module_id] + 1) / warmup)
+                                         if warmup else 1.0)
+            for _, optimizer in self.get_optimizers_for_module(module_id):
+                for group in optimizer.param_groups:
+                    group["lr"] = group["base_lr"] if rate is None else rate
+
+    def _count_phase_update(self) -> None:
+        """One more learner update for every learning agent; their warm-up moves on."""
+        if not self._phase_updates:
+            return
+        warming = self._phase_lr is not None and any(
+            n + 1 < self.config.few_shot_lr_warmup_updates
+            for n in self._phase_updates.values())
+        self._phase_updates = {a: n + 1 for a, n in self._phase_updates.items()}
+        if warming:
+            self._set_agent_rates()
+
+    @override(TorchLearner)
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        """RLlib's, plus each learning agent's updates in the phase (its warm-up)."""
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        if self._check_component(PHASE_UPDATES, components, not_components):
+            state[PHASE_UPDATES] = dict(self._phase_updates or {})
+        return state
+
+    @override(TorchLearner)
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if PHASE_UPDATES in state:
+            self._phase_updates = dict(state[PHASE_UPDATES])
 
     @torch.no_grad()
     def bound_embeddings(self) -> None:
@@ -439,6 +486,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         shared.critic_update_count += 1
         if getattr(self, "_actor_step", False):
             self.update_targets(self.config.tau)
+        self._count_phase_update()
         self.bound_embeddings()
 
     @torch.no_grad()
