@@ -58,6 +58,14 @@ VARIANTS = {
     # lr 1 held at 3g3r (2 newcomers) and blew up at 8g8r (12): its lr shared out among
     # more than 2 learning agents (1/6 each at 8g8r); at 3g3r the same run as lr 1
     "parallel_lr1_full2": ("few_shot", {"few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2}),
+    # lr 1's first steps after the 50-episode search sent seed 10's newcomers to -0.02
+    # (drift 0.148) before they recovered: the lr warmed up over 24 updates (the first 6
+    # of the 12 iterations between the search's end and the evaluation at 100)
+    "parallel_lr1_full2_search50_warmup24": ("few_shot", {
+        "few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2, "init_search_total_episodes": 50,
+        "few_shot_lr_warmup_updates": 24}),
+    "parallel_lr1_full2_warmup24": ("few_shot", {
+        "few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2, "few_shot_lr_warmup_updates": 24}),
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
