@@ -193,6 +193,38 @@ def test_the_others_run_smallest_cap_first_and_a_seed_with_capped_roma_last(tmp_
         ("5g5r", 1, 2550), ("5g5r", 0, 5000), ("8g8r", 1, 5550), ("8g8r", 0, 30000)]
 
 
+def test_methods_runs_only_the_named_methods_and_leaves_the_rest_to_run(tmp_path,
+                                                                          monkeypatch):
+    """``--methods``: the paper-faithful baseline and scratch run while the tuned one,
+    whose sweep is incomplete, stays among the jobs still to run."""
+    doc = {"targets": {"0": {"join_target": 0.6}},
+           "experiments": {"fig4a_3g3r": {"name": "fig4a_3g3r", "runs": {
+               "3g3r": {"few_shot": {"0": run(152)},
+                        "few_shot_fine_tune": {"0": run(152)}}}}}}
+    path = tmp_path / "reproduction.json"
+    path.write_text(reproduce.json.dumps(doc))
+    args = SimpleNamespace(
+        seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+        hold_episodes=200, join_setting=None, leave_min_episodes=500, checkpoint_minutes=30,
+        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1,
+        methods=["matd3_attention", "scratch"])
+    started = []
+    monkeypatch.setattr(reproduce.Driver, "one", lambda self, job: started.append(job))
+    driver = reproduce.Driver(args, path)
+    driver.experiments(["fig4a_3g3r"])
+    assert sorted(job[2] for job in started) == ["matd3_attention", "scratch"]
+    args.methods = None
+    assert sorted(job[2] for job in driver.jobs("fig4a_3g3r", "others")) == [
+        "maac", "maac_tuned", "matd3_attention", "matd3_attention_tuned", "scratch"]
+
+
+def test_an_unknown_method_is_refused_with_the_allowed_ones(capsys):
+    with pytest.raises(SystemExit):
+        reproduce.main(["fig4a_3g3r", "--methods", "matd3"])
+    err = capsys.readouterr().err
+    assert "--methods ['matd3'] unknown; allowed: " in err and "matd3_attention_tuned" in err
+
+
 def with_reference(episodes, randoms, **kw):
     """A run whose curve holds the team return with random newcomers at each point."""
     r = run(episodes, **kw)

@@ -253,8 +253,14 @@ class Driver:
                     caps[stage] = {}
                 caps[stage][str(seed)] = cap
                 jobs += [(name, size, method, seed, cap) for method in spec[stage]
-                         if str(seed) not in entry["runs"].get(size, {}).get(method, {})]
+                         if str(seed) not in entry["runs"].get(size, {}).get(method, {})
+                         and self.wanted(method)]
         return jobs
+
+    def wanted(self, method: str) -> bool:
+        """``--methods``: only those methods run now (e.g. everything but the tuned
+        baselines while their sweep is still running); the rest stay to run."""
+        return not getattr(self.args, "methods", None) or method in self.args.methods
 
     def one(self, job):
         name, size, method, seed, cap = job
@@ -391,6 +397,9 @@ def main(argv=None):
                         "command continues it (benchmarks/reproduction/run_checkpoint.py); "
                         "0: only on "
                         "SIGTERM")
+    p.add_argument("--methods", nargs="+", metavar="METHOD",
+                   help="run only these methods' runs now (the others stay to run; a "
+                        "baseline's cap still needs the seed's RoMA runs)")
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--summarize-only", action="store_true")
@@ -417,6 +426,11 @@ def main(argv=None):
     unknown = [n for n in args.experiments if n not in EXPERIMENTS]
     if unknown:
         p.error(f"experiment(s) {unknown} unknown; allowed: {', '.join(EXPERIMENTS)}")
+    known = sorted({m for spec in EXPERIMENTS.values() for stage in ("roma", "others")
+                    for m in spec.get(stage, [])})
+    bad = [m for m in args.methods or [] if m not in known]
+    if bad:
+        p.error(f"--methods {bad} unknown; allowed: {', '.join(known)}")
     path = Path(args.out)
     if args.summarize_only:
         doc = json.loads(path.read_text())
