@@ -82,10 +82,13 @@ def test_sigterm_saves_the_run_and_the_next_worker_continues_it(inflight):
     # The curve goes on: evaluations at 0, 12, 20 before the stop, then 32, 40, 52.
     assert [p["episodes"] for p in out["curve"]] == [0, 12, 20, 32, 40, 52]
     assert out["episodes_to_target"] == 52 and out["resumed_at_episodes"] == [24]
+    # the code of each stretch: the start's and the resume's (here the same checkout)
+    code = reproduce_runs.git_info()
+    assert out["code_per_stretch"] == [code, code]
 
     uninterrupted = run(FakeAlgo(), None)
     assert [p["episodes"] for p in uninterrupted["curve"]] == [0, 12, 20, 32, 40, 52]
-    assert "resumed_at_episodes" not in uninterrupted
+    assert "resumed_at_episodes" not in uninterrupted and "code_per_stretch" not in uninterrupted
 
 
 def test_a_run_key_names_target_and_cap_so_another_run_never_takes_it(inflight):

@@ -37,6 +37,7 @@ from benchmarks.lib.evaluation import (
     fh_config,
     team_sizes,
 )
+from benchmarks.lib.metadata import git_info
 from benchmarks.lib.models import FH_2G2R, PP_3V1, PRETRAINED, model_config, model_file, pretrained
 from benchmarks.lib.probes import frozen_digest, selectors
 from benchmarks.reproduction.run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
@@ -143,8 +144,14 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
     loop = {"start": algo.dynamic_agents.episodes, "curve": [], "reached": None,
             "at_target": None, "train_seconds": 0.0, "seconds": 0.0, "next_eval": 0,
             "resumed_at": [], **(loop or {})}
+    # The code of each stretch: the start's, then each resume's (a run-checkpoint key
+    # names no code version; None: a checkpoint saved before stretches were recorded).
+    code = git_info()
     if loop["curve"]:
         loop["resumed_at"].append(algo.dynamic_agents.episodes - loop["start"])
+        loop["code"] = [*loop.get("code", [None]), code]
+    else:
+        loop["code"] = [code]
     curve, t0 = loop["curve"], time.perf_counter() - loop["seconds"]
     while True:
         done = loop["done"] = algo.dynamic_agents.episodes - loop["start"]
@@ -188,7 +195,8 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
             "seconds_to_target": at_target["seconds"] if reached is not None else None,
             "episodes": curve[-1]["episodes"], "train_seconds": round(loop["train_seconds"], 1),
             "wall_seconds": round(time.perf_counter() - t0, 1), "final": final,
-            **({"resumed_at_episodes": loop["resumed_at"]} if loop["resumed_at"] else {})}
+            **({"resumed_at_episodes": loop["resumed_at"], "code_per_stretch": loop["code"]}
+               if loop["resumed_at"] else {})}
 
 
 # ---------------------------------------------------------------------------- runs

@@ -131,6 +131,8 @@ def summarize(run: dict) -> dict:
                 "pretrained_model": run.get("pretrained_model"),
                 "code": base_metadata()["rllib_roma_under_test"],
                 "search": None})
+    # a run stopped and continued: where, and the code of each stretch (`run_to_target`)
+    out.update({k: run[k] for k in ("resumed_at_episodes", "code_per_stretch") if k in run})
     if search is not None:
         chosen = search["chosen"]
         own = [team_of(o) == team_of(a) for a, o in chosen.items() if o != "mean"]
