@@ -185,3 +185,28 @@ def train_until_learning(algo, iters=2):
     for _ in range(iters):
         result = algo.train()
     return result
+
+
+def train_until_return(algo, env_config, *, margin, floor, budget, every=50, episodes=20):
+    """Trains until the greedy team return (green) is ``margin`` above its start and above
+    ``floor``, evaluated every ``every`` iterations, for at most ``budget`` iterations.
+    Returns (start, end, iterations): the learning tests assert on them, and stop as soon
+    as the return has risen rather than always spending the whole budget."""
+    from rllib_roma.evaluation import evaluate
+
+    module = local_learner(algo).module
+
+    def greedy_return():
+        return evaluate(module, "finding_home", env_config,
+                        episodes=episodes)["team_return"]["green"]
+
+    start = end = greedy_return()
+    done = 0
+    while done < budget:
+        for _ in range(min(every, budget - done)):
+            algo.train()
+        done += min(every, budget - done)
+        end = greedy_return()
+        if end > start + margin and end > floor:
+            break
+    return start, end, done

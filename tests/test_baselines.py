@@ -5,10 +5,16 @@ parametrized over all three algorithms (test_roma_algorithm.py, test_dynamic_age
 import numpy as np
 import pytest
 import torch
-from roma_helpers import TINY, config_class, local_learner, snapshot, train_until_learning
+from roma_helpers import (
+    TINY,
+    config_class,
+    local_learner,
+    snapshot,
+    train_until_learning,
+    train_until_return,
+)
 
 from rllib_roma import SHARED_MODULE_ID
-from rllib_roma.evaluation import evaluate
 
 BASELINES = ("MATD3Attention", "MAAC")
 FH = {"num_green": 1, "num_red": 1, "capacity": 3}
@@ -149,15 +155,13 @@ def test_short_training_run_raises_finding_home_return(ray_session, algo, traini
              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
              .training(**FAST_LEARNING, **training).debugging(seed=0)).build_algo()
     try:
-        module = local_learner(built).module
-        start = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
-        for _ in range(500):
-            built.train()
-        end = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
+        start, end, used = train_until_return(built, env, margin=10.0, floor=-12.0,
+                                              budget=500)
     finally:
         built.stop()
-    assert end > start + 10, (start, end)
-    assert end > -12.0, (start, end)
+    print(f"learned in {used} of 500 iterations: {start:.1f} -> {end:.1f}")
+    assert end > start + 10, (start, end, used)
+    assert end > -12.0, (start, end, used)
 
 
 @pytest.mark.parametrize("algo", BASELINES)

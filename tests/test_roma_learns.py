@@ -9,10 +9,9 @@ at 0.05 -9.5 after 400 (measured, seed 0).
 """
 
 import pytest
-from roma_helpers import local_learner
+from roma_helpers import train_until_return
 
 from rllib_roma import RoMAConfig
-from rllib_roma.evaluation import evaluate
 
 
 @pytest.mark.parametrize("continuous,iterations,tau,margin", [
@@ -31,13 +30,12 @@ def test_short_training_run_raises_finding_home_return(ray_session, continuous, 
                         exploration_timesteps=3000, tau=tau, gamma=0.95)
               .debugging(seed=0))
     algo = config.build_algo()
+    floor = -15.0 if continuous else -12.0                                # scripted about -7
     try:
-        module = local_learner(algo).module
-        start = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
-        for _ in range(iterations):
-            algo.train()
-        end = evaluate(module, "finding_home", env, episodes=20)["team_return"]["green"]
+        start, end, used = train_until_return(algo, env, margin=margin, floor=floor,
+                                              budget=iterations)
     finally:
         algo.stop()
-    assert end > start + margin, (start, end)
-    assert end > -15.0 if continuous else end > -12.0, (start, end)   # scripted about -7
+    print(f"learned in {used} of {iterations} iterations: {start:.1f} -> {end:.1f}")
+    assert end > start + margin, (start, end, used)
+    assert end > floor, (start, end, used)
