@@ -61,8 +61,11 @@ def git_info(repo: Path = REPO) -> dict:
         return subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True,
                               check=True).stdout.strip()
     try:
+        # "dirty": the code differs from the commit; the results files a running
+        # benchmark writes (benchmarks/results/) do not count.
         return {"commit": run("rev-parse", "HEAD"),
-                "dirty": bool(run("status", "--porcelain", "--untracked-files=no"))}
+                "dirty": bool(run("status", "--porcelain", "--untracked-files=no", "--",
+                                  ".", ":(exclude)benchmarks/results"))}
     except (OSError, subprocess.CalledProcessError):
         return {"commit": None, "dirty": None}
 
