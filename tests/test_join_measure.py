@@ -38,6 +38,19 @@ def test_a_crossing_counts_only_if_it_holds(falls):
     assert out["capped"] is falls
 
 
+@pytest.mark.parametrize("falls", [False, True])
+def test_a_crossing_at_the_cap_is_held_for_the_whole_window_past_it(falls):
+    """The cap (52 here) bounds where a crossing may come, not its hold: a crossing at
+    the cap trains on ``hold_episodes`` past it, and counts only if it holds there."""
+    algo = FakeAlgo()
+    measure = falling_after(algo, 60) if falls else rising_measure(algo)
+    out = reproduce_runs.run_to_target(algo, measure, "newcomer_score", 0.5, 52, ARGS,
+                                       "test", hold_episodes=40)
+    assert out["crossed_at"] == 52 and out["episodes"] >= 52 + 40
+    assert out["held"] is (not falls)
+    assert out["episodes_to_target"] == (None if falls else 52)
+
+
 def test_the_references_stay_put_when_the_old_agents_inputs_change():
     """At the join the references are measured once; later the old agents act worse (here:
     two of them turn random, as a newcomer's trained embedding could make them). The score

@@ -137,8 +137,9 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
                   min_episodes: int = 0, checkpoint: RunCheckpoint | None = None,
                   loop: dict | None = None, hold_episodes: int = 0) -> dict:
     """Trains, evaluating every ``eval_every`` episodes, until ``hold_episodes`` after a
-    confirmed point reached ``target`` (and ``min_episodes`` are done) or ``cap``; the
-    target counts as reached only if the final measure holds it. ``loop``: the state of a stopped
+    confirmed point reached ``target`` (and ``min_episodes`` are done; past ``cap`` if
+    the crossing came late) or, without one, ``cap``; the target counts as reached only
+    if the final measure holds it. ``loop``: the state of a stopped
     run to continue (`run_checkpoint.py`; or only the caller's own keys, kept with it),
     saved with the algorithm on SIGTERM and every ``--checkpoint-minutes``."""
     loop = {"start": algo.dynamic_agents.episodes, "curve": [], "reached": None,
@@ -171,9 +172,12 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
                   + (f" confirmed {point['confirm'][key]:.3f}" if "confirm" in point else ""),
                   flush=True)
             loop["next_eval"] += args.eval_every
-            if (loop["reached"] is not None
-                    and done >= max(min_episodes, loop["reached"] + hold_episodes)) \
-                    or done >= cap:
+            # The cap bounds where a crossing may come; its hold is checked in full even
+            # past the cap (a crossing at the cap would otherwise count unchecked).
+            if loop["reached"] is not None:
+                if done >= max(min_episodes, loop["reached"] + hold_episodes):
+                    break
+            elif done >= cap:
                 break
         if checkpoint is not None and checkpoint.due():
             loop["seconds"] = time.perf_counter() - t0
