@@ -4,7 +4,7 @@ Issue 30 asks for equal care: the baselines' transfer levers (the frozen phase's
 lr of the parts that train) are swept on the tuning seeds (`benchmarks.studies.join_probes
 --variants sweep`, written to ``benchmarks/results/transfer_sweep.json``) and picked by one
 rule for every method (`join_probes.pick_over_sizes`: every lever at 3g3r, each method's
-two best there again at 8g8r, the one whose worse size is better). A ``<method>_tuned``
+three best there again at 8g8r, the one whose worse size is better). A ``<method>_tuned``
 join run of the reproduction takes its settings from that pick, read here when the run
 starts, so the rerun cannot drift from the sweep. The pick is recomputed from the file's
 runs (not its stored picks), and only from a complete sweep: every variant of the method
