@@ -413,3 +413,9 @@ def test_issue30_join_targets_each_can_fail():
     # the baselines capped at 2000 where Few-Shot reached: ≥ 20x, a lower bound, met
     bound = report.join_targets(table(base_capped=True))
     assert bound["ratio_to_maac_tuned"]["met"]
+
+
+def test_another_results_file_keeps_its_plots_apart_from_the_reproductions(tmp_path):
+    assert report.plots_dir(tmp_path / "reproduction.json") == tmp_path
+    assert report.plots_dir(tmp_path / "reproduction_rerun.json") == \
+        tmp_path / "reproduction_rerun"

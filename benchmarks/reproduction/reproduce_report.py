@@ -600,8 +600,16 @@ def summarize(doc: dict, experiments: dict, out_dir: Path) -> None:
                 plot_fig5(table, out_dir)
 
 
+def plots_dir(path: Path) -> Path:
+    """Where a results file's PNGs go: beside ``reproduction.json`` (the docs show them),
+    in a folder named after any other file (a rerun must not overwrite them)."""
+    return path.parent if path.name == "reproduction.json" else path.parent / path.stem
+
+
 def finish(doc: dict, experiments: dict, path: Path) -> None:
-    summarize(doc, experiments, path.parent)
+    out_dir = plots_dir(path)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summarize(doc, experiments, out_dir)
     path.write_text(json.dumps(doc, indent=1))
     for name, entry in doc["experiments"].items():
         print(f"\n== {name}: {entry.get('status')} — verdict {entry.get('verdict')}")
