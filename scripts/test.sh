@@ -9,7 +9,11 @@ if [ ! -x .venv/bin/python ]; then "$PY" -m venv .venv || exit 1; fi
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "install failed"; exit 1; }
 # Every Ray node and driver on 127.0.0.1 (tests/conftest.py sets it too, for plain pytest).
 export RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0
-.venv/bin/python -m pytest "$@"
+# Two pytest workers (pytest-xdist), each with its own Ray (num_cpus=2, conftest.py): most
+# tests leave one core idle while they wait on an actor or train in one process, so two
+# workers take about 2/3 of one's time on 2 cores. PYTEST_WORKERS=0 runs in one process;
+# a -n given here as an argument wins.
+.venv/bin/python -m pytest -n "${PYTEST_WORKERS:-2}" --dist worksteal "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then
   echo "pytest collected no tests: failing on purpose (a green run must execute tests)"

@@ -1,5 +1,5 @@
-"""Shared fixtures. Ray starts at most once per test session, with 2 CPUs, and only for
-the tests that ask for it."""
+"""Shared fixtures. Ray starts at most once per test session (per pytest-xdist worker:
+`scripts/test.sh` runs two), with 2 CPUs, and only for the tests that ask for it."""
 
 import os
 import warnings

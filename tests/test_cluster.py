@@ -9,8 +9,10 @@ process with a second Ray. The child prints one JSON line that the test checks.
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -39,6 +41,7 @@ def child() -> dict:
     init_ray(num_cpus=2, logging_level="ERROR", log_to_driver=False)
     t_up = time.perf_counter() - t0
     out = {"address": cluster.address, "second_node": second.node_id,
+           "address_file": ray._common.utils.get_ray_address_file(None),
            "node_ips": sorted({n["NodeManagerAddress"] for n in ray.nodes() if n["Alive"]}),
            "num_nodes": sum(n["Alive"] for n in ray.nodes())}
     algo = (RoMAConfig()
@@ -99,11 +102,19 @@ def test_env_runners_on_a_second_node_get_joins_leaves_and_weights(tmp_path):
            "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent),
                                           os.environ.get("PYTHONPATH", "")])}
     env.pop("RAY_ADDRESS", None)
+    # `ray.cluster_utils.Cluster` (ray 2.60) writes its address to
+    # $RAY_TMPDIR/ray/ray_current_cluster, and while it runs every `ray.init()` on this
+    # machine joins it: the suite's other worker (pytest -n 2) or a benchmark would. A
+    # private temp dir (short: Ray's socket paths must stay under ~107 characters) keeps
+    # the cluster to itself.
+    env["RAY_TMPDIR"] = private_tmp = tempfile.mkdtemp(prefix="roma-cluster-", dir="/tmp")
     try:
         proc = subprocess.run([sys.executable, __file__], capture_output=True, text=True,
                               timeout=420, env=env, cwd=tmp_path)
     except subprocess.TimeoutExpired as e:
         pytest.fail(f"the cluster run took over 420 s: {e.stderr[-3000:] if e.stderr else ''}")
+    finally:
+        shutil.rmtree(private_tmp, ignore_errors=True)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     assert proc.returncode == 0 and lines, proc.stderr[-4000:]
     out = json.loads(lines[-1])
@@ -111,6 +122,7 @@ def test_env_runners_on_a_second_node_get_joins_leaves_and_weights(tmp_path):
 
     assert out["num_nodes"] == 2 and out["node_ips"] == ["127.0.0.1"]     # loopback only
     assert out["address"].startswith("127.0.0.1:")
+    assert out["address_file"].startswith(private_tmp + os.sep)   # not the machine's /tmp/ray
     (runner,) = out["runners"]
     assert runner["node"] == out["second_node"]           # placed by the custom resource
     assert out["joined"] == ["green_1"]

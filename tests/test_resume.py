@@ -21,8 +21,11 @@ DRIVER = Path(__file__).resolve().parent / "resume_driver.py"
 
 
 def run_driver(out, *args, timeout=300):
-    subprocess.run([sys.executable, str(DRIVER), str(out), *map(str, args)], check=True,
-                   timeout=timeout, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    done = subprocess.run([sys.executable, str(DRIVER), str(out), *map(str, args)],
+                          timeout=timeout, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          text=True)
+    assert done.returncode == 0, f"driver {args} exited {done.returncode}:\n" \
+                                 f"{done.stderr[-4000:]}"
     return read_log(out)
 
 
