@@ -151,3 +151,41 @@ def test_a_tuned_pick_other_than_the_papers_transfer_runs_on_its_own(tmp_path, m
         tmp_path, lambda v, s: 300 if v == "maac_phase250" else None))
     entry = {"runs": {"3g3r": {"maac": {"0": {"episodes_to_target": 1200}}}}}
     assert reproduce.same_transfer_run(entry, "3g3r", "maac_tuned", 0, None) is None
+
+
+def test_a_baseline_variants_named_lr_is_its_lr_with_any_number_of_newcomers():
+    """RoMA's `few_shot_lr_full_up_to` shares the phase lr out among many learning agents;
+    a baseline variant named for an lr keeps that lr at 8g8r's 12 newcomers."""
+    from types import SimpleNamespace
+
+    from rllib_roma import MAACConfig, MATD3AttentionConfig
+    from rllib_roma.algorithms.roma.roma import RoMA
+
+    configs = {"matd3_attention": MATD3AttentionConfig, "maac": MAACConfig}
+    named = {v: s for v, (m, s) in VARIANTS.items() if m in configs and "few_shot_lr" in s}
+    assert len(named) >= 8
+    twelve = [f"agent_{i}" for i in range(12)]
+    for variant, settings in named.items():
+        config = configs[VARIANTS[variant][0]]().dynamic_agents(**settings)
+        assert RoMA._few_shot_lr(SimpleNamespace(config=config), twelve) == \
+            settings["few_shot_lr"], variant
+    # RoMA's default shares it out: 1.0 × 2 / 12
+    from rllib_roma import RoMAConfig
+    assert RoMA._few_shot_lr(SimpleNamespace(config=RoMAConfig()), twelve) == \
+        pytest.approx(1 / 6)
+
+
+def test_the_tuned_settings_are_the_8g8r_finalists_as_they_ran(tmp_path):
+    def episodes(variant, seed):
+        return 400 if variant == "matd3_attention_phase250_lr1e-2" else None
+
+    path = sweep_file(tmp_path, episodes)
+    doc = json.loads(path.read_text())
+    for row in doc["runs"].values():                    # a 3g3r row from before the pin
+        if row["size"] == "3g3r":
+            row["settings"].pop("few_shot_lr_full_up_to", None)
+    path.write_text(json.dumps(doc))
+    pick = tuned_transfer("matd3_attention_tuned", path)
+    assert pick["variant"] == "matd3_attention_phase250_lr1e-2"
+    assert pick["settings"] == {"few_shot_episodes": 250, "few_shot_lr": 1e-2,
+                                "few_shot_lr_full_up_to": None}

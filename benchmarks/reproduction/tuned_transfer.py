@@ -73,6 +73,10 @@ def tuned_transfer(method: str, path: Path | None = None) -> dict:
                              f"{len(models)} different pretrained models ({path}); rerun them "
                              f"on one model (delete them from the file, then run {CONTINUE})")
     variant = pick_over_sizes(doc)[base]["pick"]
-    settings = next(r["settings"] for r in doc["runs"].values() if r["variant"] == variant)
+    # The settings as the 8g8r finalist ran them: where a setting only acts with many
+    # newcomers (`join_probes.BASELINE_LR`), a 3g3r row from before it may lack it.
+    runs = sorted((r for r in doc["runs"].values() if r["variant"] == variant),
+                  key=lambda r: r["size"] != SCALE_SIZE)
+    settings = runs[0]["settings"]
     return {"variant": variant, "settings": dict(settings),
             "sweep_sha256": hashlib.sha256(raw).hexdigest()}
