@@ -40,11 +40,13 @@ def sweep_file(tmp_path, episodes_of, skip=(), scale_of=None):
 
 
 def test_the_pick_is_the_smallest_median_over_the_tuning_seeds(tmp_path):
+    # phase250_lr1e-2 is best on seed 10 alone; phase500 is best over both seeds
+    table = {("matd3_attention_phase250_lr1e-2", 10): 300,
+             ("matd3_attention_phase500", 10): 600, ("matd3_attention_phase500", 11): 700}
+    assert {v for v, _ in table} <= set(SWEEP)
+
     def episodes(variant, seed):
-        # phase250_lr3e-3 is best on seed 10 alone; phase500 is best over both seeds
-        return {("matd3_attention_phase250_lr3e-3", 10): 300,
-                ("matd3_attention_phase500", 10): 600,
-                ("matd3_attention_phase500", 11): 700}.get((variant, seed))
+        return table.get((variant, seed))
 
     pick = tuned_transfer("matd3_attention_tuned", sweep_file(tmp_path, episodes))
     assert pick["variant"] == "matd3_attention_phase500"
