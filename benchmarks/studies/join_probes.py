@@ -98,11 +98,12 @@ for _method, (_name, _lr) in HIGHER_LR.items():
         VARIANTS[f"{_method}_phase{_phase}"] = (_method, {"few_shot_episodes": _phase})
         VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = (
             _method, {"few_shot_episodes": _phase, "few_shot_lr": _lr, **BASELINE_LR})
-#: The lr axis goes on where a method's best 3g3r variant sits at its highest lr (a line
-#: search, ×3 a step, at that variant's phase), as RoMA's went on from 1e-2 to 1:
-#: MATD3Attention's phase 250 at 1e-2 (median 1302, against 1426 at its own 3e-3 and
-#: ≥ 1400 at phase 500) → 3e-2, added before any 3e-2 run.
-EDGE_LR = {"matd3_attention": [(250, "3e-2", 3e-2)]}
+#: The lr axis goes on where a method's best 3g3r variant so far sits at an end of it (a
+#: line search, ×3 a step, at that variant's phase), as RoMA's went on from 1e-2 to 1 and
+#: down to 1e-3. MATD3Attention: phase 250 at 1e-2 (median 1302, against 1426 at its own
+#: 3e-3 and ≥ 1400 at phase 500 at 1e-2) → 3e-2; then phase 500 at its own 3e-3 (1226)
+#: → 1e-3. Each added before any run of it.
+EDGE_LR = {"matd3_attention": [(250, "3e-2", 3e-2), (500, "1e-3", 1e-3)]}
 for _method, _points in EDGE_LR.items():
     for _phase, _name, _lr in _points:
         VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = (
