@@ -22,3 +22,23 @@ def test_dirty_means_the_code_changed_not_the_results_a_benchmark_writes(tmp_pat
     (tmp_path / "code.py").write_text("x = 2\n")
     info = git_info(tmp_path)
     assert info["dirty"] is True and len(info["commit"]) == 40
+
+
+def test_a_reproduction_run_records_the_code_it_started_on(tmp_path, monkeypatch):
+    """The checkout may move on while a long run goes (another session's commit): the run
+    records the commit its process loaded, not the one at its end."""
+    import json
+    from types import SimpleNamespace
+
+    from benchmarks.reproduction import reproduce, reproduce_runs
+
+    commits = iter([{"commit": "a" * 40, "dirty": False}, {"commit": "b" * 40, "dirty": False}])
+    monkeypatch.setattr(reproduce, "git_info", lambda: next(commits))
+    monkeypatch.setattr(reproduce, "init_worker", lambda: None)
+    monkeypatch.setattr(reproduce_runs, "join_run", lambda *a: {"git_later": reproduce.git_info()})
+    out = tmp_path / "run.json"
+    reproduce.worker(SimpleNamespace(worker="join:few_shot", worker_size="3g3r", worker_seed=0,
+                                     target=0.5, cap=100, out=str(out)))
+    written = json.loads(out.read_text())
+    assert written["git"]["commit"] == "a" * 40
+    assert written["git_later"]["commit"] == "b" * 40

@@ -149,6 +149,7 @@ def worker(args):
     )
 
     init_worker()
+    code = git_info()         # the code this process loaded, not what the checkout is later
     kind, method = args.worker.split(":")
     if kind == "pp":
         out = pp_run(method, args.worker_size, args.worker_seed, args.pp_stages, args)
@@ -160,7 +161,7 @@ def worker(args):
         out = leave_run(method, args.worker_seed, args.target, args.cap, args)
     else:
         out = join_run(method, args.worker_size, args.worker_seed, args.target, args.cap, args)
-    out["git"] = git_info()                      # the code each run measured
+    out["git"] = code                            # the code each run measured
     Path(args.out).write_text(json.dumps(out))
 
 
