@@ -75,8 +75,7 @@ def tuned_transfer(method: str, path: Path | None = None) -> dict:
     variant = pick_over_sizes(doc)[base]["pick"]
     # The settings as the 8g8r finalist ran them: where a setting only acts with many
     # newcomers (`join_probes.BASELINE_LR`), a 3g3r row from before it may lack it.
-    runs = sorted((r for r in doc["runs"].values() if r["variant"] == variant),
-                  key=lambda r: r["size"] != SCALE_SIZE)
-    settings = runs[0]["settings"]
+    settings = min((r for r in doc["runs"].values() if r["variant"] == variant),
+                   key=lambda r: r["size"] != SCALE_SIZE)["settings"]
     return {"variant": variant, "settings": dict(settings),
             "sweep_sha256": hashlib.sha256(raw).hexdigest()}

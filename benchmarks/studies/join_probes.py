@@ -97,12 +97,17 @@ for _method, _settings in VARIANTS.values():
 #: 1e-2 out to 1.7e-3 among 8g8r's 12 newcomers, under its own 3e-3. At 3g3r (2 newcomers)
 #: the pin changes nothing: the rows that ran before it ran the same.
 BASELINE_LR = {"few_shot_lr_full_up_to": None}
+
+
+def transfer_at_lr(method: str, phase: int, lr: float) -> tuple[str, dict]:
+    return method, {"few_shot_episodes": phase, "few_shot_lr": lr, **BASELINE_LR}
+
+
 HIGHER_LR = {"matd3_attention": ("1e-2", 1e-2), "maac": ("3e-3", 3e-3)}
 for _method, (_name, _lr) in HIGHER_LR.items():
     for _phase in (100, 250, 500, 1000):
         VARIANTS[f"{_method}_phase{_phase}"] = (_method, {"few_shot_episodes": _phase})
-        VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = (
-            _method, {"few_shot_episodes": _phase, "few_shot_lr": _lr, **BASELINE_LR})
+        VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = transfer_at_lr(_method, _phase, _lr)
 #: The lr axis goes on where a method's best 3g3r variant so far sits at an end of it (a
 #: line search, ×3 a step, at that variant's phase), as RoMA's went on from 1e-2 to 1 and
 #: down to 1e-3. MATD3Attention: phase 250 at 1e-2 (median 1302, against 1426 at its own
@@ -111,8 +116,7 @@ for _method, (_name, _lr) in HIGHER_LR.items():
 EDGE_LR = {"matd3_attention": [(250, "3e-2", 3e-2), (500, "1e-3", 1e-3)]}
 for _method, _points in EDGE_LR.items():
     for _phase, _name, _lr in _points:
-        VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = (
-            _method, {"few_shot_episodes": _phase, "few_shot_lr": _lr, **BASELINE_LR})
+        VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = transfer_at_lr(_method, _phase, _lr)
 #: ``--variants sweep``: every lever of every method, on the same seeds, one pick rule.
 #: The baselines first (their transfer was never tuned), the paper-faithful rows first.
 SWEEP = [*sorted((v for v in VARIANTS if v.startswith(("matd3_attention_", "maac_"))),
