@@ -480,6 +480,56 @@ def test_newcomer_embeddings_stay_in_the_old_agents_range(ray_session, bound):
         algo.stop()
 
 
+@pytest.mark.parametrize("hide", [True, False])
+def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ray_session,
+                                                                             hide):
+    """With ``hide_newcomer_embedding`` the old agents' policies see a learning newcomer's
+    policy embedding as it was when it started learning, however far it moves (their
+    logits bitwise as at the join), while its own policy sees it move; the env runner
+    gets the same view; once the phase ends, everyone sees the trained one. Without it,
+    the old agents' logits follow the newcomer's embedding at once."""
+    from roma_helpers import joint_batch
+
+    algo = config(new_agent_init="random", hide_newcomer_embedding=hide,
+                  few_shot_episodes=4).build_algo()
+    try:
+        train_until_learning(algo)
+        module = local_learner(algo).module
+        algo.add_agents("green")                                  # green_1, few-shot phase
+        probe = RoMAConfig().environment("finding_home", env_config={
+            **FH, "num_green": 2}).make_probe_env()
+        b = joint_batch(probe, steps=4)
+        rows = b["slot"].flatten()                                # green_0, green_1, red_0
+        newcomer = rows == module.slot_of("green_1")
+
+        def logits():
+            with torch.no_grad():
+                return module.policy_logits(b["tokens"].flatten(0, 1),
+                                            b["mask"].flatten(0, 1), rows)
+
+        at_join = logits()
+        with torch.no_grad():                                     # as a runaway embedding
+            module["green_1"].policy_embedding.add_(5.0)
+        moved = logits()
+        assert not torch.equal(moved[newcomer], at_join[newcomer])
+        assert torch.equal(moved[~newcomer], at_join[~newcomer]) is hide
+        algo.train()                                              # the runner's view
+        runner_module = algo.env_runner.module["green_1"]
+        assert bool(runner_module.policy_embedding_hidden) is hide
+        while algo.dynamic_agents.phase == "few_shot":
+            algo.train()
+        assert not bool(module["green_1"].policy_embedding_hidden)
+        assert not torch.equal(logits()[~newcomer], at_join[~newcomer])
+    finally:
+        algo.stop()
+
+
+def test_hiding_the_newcomer_embedding_needs_id_embeddings():
+    with pytest.raises(ValueError, match="hide_newcomer_embedding=True is not allowed "
+                                         "with use_id_embedding=False"):
+        config(hide_newcomer_embedding=True).training(use_id_embedding=False).validate()
+
+
 def test_the_embedding_bound_needs_id_embeddings():
     with pytest.raises(ValueError, match="newcomer_embedding_bound='old_agents_range' is not "
                                          "allowed with use_id_embedding=False"):

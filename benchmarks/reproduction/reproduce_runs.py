@@ -243,6 +243,17 @@ def references_at_join(algo, size: str, newcomers, old_weights: dict, args) -> d
                 module[m].load_state_dict(state)
 
 
+def reveal_episodes(algo, hold_episodes: int) -> int:
+    """Episodes a join run trains at least: with ``hide_newcomer_embedding`` the old agents
+    see the newcomers' trained embeddings only once the phase ends, so the run goes on to
+    the phase's end and ``hold_episodes`` past it (the measure and the hold then cover what
+    the reveal does to them); 0 otherwise."""
+    cfg = algo.config
+    if not getattr(cfg, "hide_newcomer_embedding", False):
+        return 0
+    return cfg.few_shot_episodes + hold_episodes
+
+
 def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
     model, dynamic = JOIN_METHODS[method]
     tuned = tuned_transfer(method) if method in TUNED else None
@@ -280,11 +291,13 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             loop["references"] = references_at_join(algo, size, loop["newcomers"],
                                                     old_weights, args)
     newcomers = loop["newcomers"]
+    min_episodes = reveal_episodes(algo, args.hold_episodes)
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),
                             "newcomer_score", target, cap, args,
                             f"{method} {size} seed {seed}", checkpoint=checkpoint, loop=loop,
-                            hold_episodes=args.hold_episodes)
+                            hold_episodes=args.hold_episodes, min_episodes=min_episodes)
+        out["min_episodes"] = min_episodes
         out["references"] = loop.get("references")
         out["newcomers"] = newcomers
         out["join_settings"] = overrides

@@ -29,6 +29,7 @@ from benchmarks.lib import RESULTS
 from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
+HIDDEN = {"hide_newcomer_embedding": True, "few_shot_episodes": 1000}
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
 VARIANTS = {
     "parallel": ("few_shot", {}),
@@ -71,6 +72,18 @@ VARIANTS = {
     # newcomers at 1/2 to 1/6 each stayed within 0.016): 0.5 each up to 4 learning
     # agents, bitwise lr 1 shared out above 2 from 4 newcomers on (4g4r-8g8r).
     "parallel_lr5e-1_full4": ("few_shot", {"few_shot_lr": 0.5, "few_shot_lr_full_up_to": 4}),
+    # The issue's other protection of the old agents: a learning newcomer's trained policy
+    # embedding kept out of the others' inputs until its phase ends (they see its start);
+    # with the default lr 1 shared out above 2 (which moved them by 0.083 on tuning seed 10,
+    # 0.186 on report seed 0 at 3g3r) and with the 50-episode search (the way under the
+    # 100-episode search's 152 floor; 0.148 there). Such a run trains on to the phase's end
+    # + the hold (`reproduce_runs.reveal_episodes`), so the reveal is measured: the phase
+    # is the default 1000 episodes (a Few-Shot run's phase is otherwise its cap).
+    "parallel_lr1_full2_hidden": ("few_shot", {**HIDDEN, "few_shot_lr": 1.0,
+                                               "few_shot_lr_full_up_to": 2}),
+    "parallel_lr1_full2_search50_hidden": ("few_shot", {
+        **HIDDEN, "few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2,
+        "init_search_total_episodes": 50}),
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
@@ -157,6 +170,8 @@ def summarize(run: dict) -> dict:
                 "search": None})
     # a run stopped and continued: where, and the code of each stretch (`run_to_target`)
     out.update({k: run[k] for k in ("resumed_at_episodes", "code_per_stretch") if k in run})
+    if run.get("min_episodes"):                  # trained on past the reveal (hidden variants)
+        out["min_episodes"] = run["min_episodes"]
     if search is not None:
         chosen = search["chosen"]
         own = [team_of(o) == team_of(a) for a, o in chosen.items() if o != "mean"]

@@ -135,6 +135,10 @@ class RoMAAgentModule(TorchRLModule, InferenceOnlyAPI, _JointTargets):
         self._shared = None                       # set by RoMAMultiRLModule (not a child)
         if c["use_id_embedding"]:
             self.policy_embedding = nn.Parameter(torch.randn(d))
+            # What the other agents' policies see of it while it is hidden
+            # (``hide_newcomer_embedding``, set by the learner): state, never trained.
+            self.register_buffer("policy_embedding_shown", torch.zeros(d))
+            self.register_buffer("policy_embedding_hidden", torch.zeros((), dtype=torch.bool))
         if c["ensemble_heads"]:
             self.policy_selector = nn.Parameter(torch.zeros(K))    # uniform mix at start
         else:
@@ -287,6 +291,12 @@ class RoMAMultiRLModule(MultiRLModule):
             rows = torch.stack(own(f"{network}_embedding"))
             out["embedding"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
                 (slots,), rows)
+            if network == "policy":
+                hidden = torch.stack([m.policy_embedding_hidden for m in mods])
+                out["hidden"] = torch.zeros(S, dtype=torch.bool, device=device).index_put(
+                    (slots,), hidden)
+                out["shown"] = torch.zeros_like(out["embedding"]).index_put(
+                    (slots,), torch.stack([m.policy_embedding_shown for m in mods]))
         if c["ensemble_heads"]:
             rows = torch.stack(own(f"{network}_selector"))
             out["selector"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
@@ -351,7 +361,8 @@ class RoMAMultiRLModule(MultiRLModule):
                              "not an entity-token observation of this env")
         net = self.shared.target_policy if target else self.shared.policy
         tab = self._tables("policy", target)
-        token_emb = None if tab["embedding"] is None else _lookup(tab["embedding"], token_slot)
+        token_emb = None if tab["embedding"] is None else _seen_embeddings(tab, token_slot,
+                                                                           self_slot)
         z = net.encoder(tokens, mask, token_emb, self_index,
                         features=_observer_features(tab["features"], self_slot))
         if self.cfg["ensemble_heads"]:
@@ -545,6 +556,19 @@ def _observer_features(features_by_slot, observer_slot):
         return per_slot(features_by_slot, observer_slot, rows, fixed)
 
     return features
+
+
+def _seen_embeddings(tab, token_slot, self_slot):
+    """The policy ID embedding of each token column, (T, d_e); while some agent's is
+    hidden (``hide_newcomer_embedding``), per observer, (N, T, d_e): every observer but
+    its owner sees the hidden one's ``shown`` row (its start) instead of the trained one."""
+    seen = _lookup(tab["embedding"], token_slot)
+    hidden = tab["hidden"][token_slot.clamp_min(0)] & (token_slot >= 0)          # (T,)
+    if not bool(hidden.any()):
+        return seen
+    others = token_slot.unsqueeze(0) != self_slot.unsqueeze(1)                  # (N, T)
+    return torch.where((hidden & others).unsqueeze(-1),
+                       _lookup(tab["shown"], token_slot), seen)
 
 
 def _lookup(table, slots):
