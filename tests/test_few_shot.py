@@ -524,6 +524,39 @@ def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ra
         algo.stop()
 
 
+def test_a_hidden_newcomer_embedding_stays_hidden_across_a_restore(ray_session, tmp_path):
+    """A checkpoint inside the phase keeps what the others see (the start, not the
+    trained embedding), on the learner and on the runner, and the restored run goes on
+    showing it."""
+    algo = config(new_agent_init="random", hide_newcomer_embedding=True,
+                  few_shot_episodes=10_000).build_algo()
+    try:
+        train_until_learning(algo)
+        algo.add_agents("green")
+        module = local_learner(algo).module
+        start = module["green_1"].policy_embedding.detach().clone()
+        with torch.no_grad():
+            module["green_1"].policy_embedding.add_(5.0)
+        algo.train()
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    from rllib_roma import RoMA
+
+    restored = RoMA.from_checkpoint(path)
+    try:
+        for m in (local_learner(restored).module["green_1"],
+                  restored.env_runner.module["green_1"]):
+            assert bool(m.policy_embedding_hidden)
+            assert torch.equal(m.policy_embedding_shown, start)
+        restored.train()
+        m = local_learner(restored).module["green_1"]
+        assert bool(m.policy_embedding_hidden) and torch.equal(m.policy_embedding_shown, start)
+        assert not torch.equal(m.policy_embedding.detach(), start)
+    finally:
+        restored.stop()
+
+
 def test_hiding_the_newcomer_embedding_needs_id_embeddings():
     with pytest.raises(ValueError, match="hide_newcomer_embedding=True is not allowed "
                                          "with use_id_embedding=False"):
