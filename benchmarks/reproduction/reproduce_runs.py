@@ -244,12 +244,15 @@ def references_at_join(algo, size: str, newcomers, old_weights: dict, args) -> d
 
 
 def reveal_episodes(algo, hold_episodes: int) -> int:
-    """Episodes a join run trains at least: with ``hide_newcomer_embedding`` the old agents
-    see the newcomers' trained embeddings only once the phase ends, so the run goes on to
-    the phase's end and ``hold_episodes`` past it (the measure and the hold then cover what
-    the reveal does to them); 0 otherwise."""
+    """Episodes a join run trains at least: with ``hide_newcomer_embedding`` and
+    ``adaptation_mode="few_shot_fine_tune"`` the old agents see the newcomers' trained
+    embeddings only once the phase ends, so the run goes on to the phase's end and
+    ``hold_episodes`` past it (the measure and the hold then cover what the reveal does
+    to them); 0 otherwise (with "few_shot" the newcomers learn on after the budget, the
+    old agents stay frozen, and nothing is ever revealed)."""
     cfg = algo.config
-    if not getattr(cfg, "hide_newcomer_embedding", False):
+    if not getattr(cfg, "hide_newcomer_embedding", False) \
+            or cfg.adaptation_mode != "few_shot_fine_tune":
         return 0
     return cfg.few_shot_episodes + hold_episodes
 

@@ -29,7 +29,7 @@ from benchmarks.lib import RESULTS
 from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
-HIDDEN = {"hide_newcomer_embedding": True, "few_shot_episodes": 1000}
+HIDDEN = {"hide_newcomer_embedding": True}
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
 VARIANTS = {
     "parallel": ("few_shot", {}),
@@ -76,9 +76,10 @@ VARIANTS = {
     # embedding kept out of the others' inputs until its phase ends (they see its start);
     # with the default lr 1 shared out above 2 (which moved them by 0.083 on tuning seed 10,
     # 0.186 on report seed 0 at 3g3r) and with the 50-episode search (the way under the
-    # 100-episode search's 152 floor; 0.148 there). Such a run trains on to the phase's end
-    # + the hold (`reproduce_runs.reveal_episodes`), so the reveal is measured: the phase
-    # is the default 1000 episodes (a Few-Shot run's phase is otherwise its cap).
+    # 100-episode search's 152 floor; 0.148 there). A Few-Shot run never reveals it (the
+    # old agents stay frozen, the newcomers learn on, hidden), so its window is every
+    # run's; with fine-tuning it would train on past the reveal
+    # (`reproduce_runs.reveal_episodes`).
     "parallel_lr1_full2_hidden": ("few_shot", {**HIDDEN, "few_shot_lr": 1.0,
                                                "few_shot_lr_full_up_to": 2}),
     "parallel_lr1_full2_search50_hidden": ("few_shot", {

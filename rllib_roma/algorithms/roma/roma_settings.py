@@ -214,7 +214,8 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
     S("hide_newcomer_embedding", False, BOOL, "in a few-shot phase every other agent's "
       "policy sees each learning agent's policy ID embedding as it was when that agent "
       "started learning (after its start search), and only the agent's own policy sees it "
-      "train; all see the trained one once the phase ends. So the frozen agents' inputs do "
+      "train; all see the trained one once everything trains again (the phase's end with "
+      "few_shot_fine_tune; with few_shot it stays hidden). So the frozen agents' inputs do "
       "not move in the phase (the critics act for no one there and see the trained one)"),
     S("remove_module_after_episodes", None, optional(int_at_least(0), "keep it"),
       "absence, in episodes, after which a departed agent's module is removed"),
