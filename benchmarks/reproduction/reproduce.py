@@ -102,15 +102,19 @@ def same_run_elsewhere(doc, name, size, method, seed) -> dict | None:
     return None
 
 
-def same_as_few_shot(entry, size, seed) -> dict | None:
+def same_as_few_shot(entry, size, seed, join_setting=None) -> dict | None:
     """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
     same seed, the same settings and the same frozen set until then. Where Few-Shot reached
-    the target before 1000 episodes, that run is Few-Shot + Fine-Tune's as well."""
-    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER
+    the target and its run (with the hold) ended by 1000 episodes, that run is Few-Shot +
+    Fine-Tune's as well. Not with ``hide_newcomer_embedding``: the fine-tuning run reveals
+    the embeddings at 1000 and is measured past that (`reproduce_runs.reveal_episodes`)."""
+    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER, hides_embeddings
 
     run = entry["runs"].get(size, {}).get("few_shot", {}).get(str(seed))
+    if hides_embeddings("few_shot_fine_tune", join_setting):
+        return None
     if run and run["episodes_to_target"] is not None \
-            and run["episodes_to_target"] < FINE_TUNE_AFTER:
+            and run.get("episodes", run["episodes_to_target"]) <= FINE_TUNE_AFTER:
         return {**{k: v for k, v in run.items() if k not in ("selectors",)},
                 "same_as": "few_shot"}
     return None
@@ -268,7 +272,7 @@ class Driver:
         entry = self.doc["experiments"][name]
         with self.lock:
             runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
-            same = same_as_few_shot(entry, size, seed) \
+            same = same_as_few_shot(entry, size, seed, self.args.join_setting) \
                 if method == "few_shot_fine_tune" else None
             if same is None and EXPERIMENTS[name]["kind"] == "join":
                 same = same_run_elsewhere(self.doc, name, size, method, seed) or \

@@ -114,6 +114,17 @@ def join_settings(method: str, items) -> dict:
     return {**parsed.get("*", {}), **parsed.get(method, {})}
 
 
+def hides_embeddings(method: str, items) -> bool:
+    """Whether ``method``'s runs hide the newcomers' embeddings in the phase: its join
+    settings, else RoMA's default."""
+    from rllib_roma import RoMAConfig
+
+    if method == "scratch" or not JOIN_METHODS[method][0].startswith("RoMA"):
+        return False
+    return bool({**JOIN_METHODS[method][1], **join_settings(method, items)}.get(
+        "hide_newcomer_embedding", RoMAConfig().hide_newcomer_embedding))
+
+
 # ---------------------------------------------------------------------------- building
 def scratch(size: str, seed: int, num_envs: int, cap: int):
     """A fresh RoMA model at ``size`` with RoMAConfig's defaults, as a user would train
