@@ -557,10 +557,18 @@ def test_a_hidden_newcomer_embedding_stays_hidden_across_a_restore(ray_session, 
         restored.stop()
 
 
-def test_hiding_the_newcomer_embedding_needs_id_embeddings():
-    with pytest.raises(ValueError, match="hide_newcomer_embedding=True is not allowed "
-                                         "with use_id_embedding=False"):
-        config(hide_newcomer_embedding=True).training(use_id_embedding=False).validate()
+def test_hidden_embeddings_are_the_default_and_a_no_op_without_embeddings(ray_session):
+    """The default hides (issue 30's pick); a model without ID embeddings (the baselines,
+    the no-embedding ablation) has nothing to hide and trains through a join as before."""
+    assert RoMAConfig().hide_newcomer_embedding is True
+    algo = config(new_agent_init="random").training(use_id_embedding=False).build_algo()
+    try:
+        train_until_learning(algo)
+        algo.add_agents("green")
+        algo.train()
+        assert not hasattr(local_learner(algo).module["green_1"], "policy_embedding_hidden")
+    finally:
+        algo.stop()
 
 
 def test_the_embedding_bound_needs_id_embeddings():

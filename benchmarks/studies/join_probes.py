@@ -101,6 +101,10 @@ V04_PHASE_LR = {"few_shot_lr": 1e-2, "few_shot_lr_full_up_to": None}
 for _method, _settings in VARIANTS.values():
     for _key, _value in V04_PHASE_LR.items():
         _settings.setdefault(_key, _value)
+#: ... and the old agents saw the newcomers' trained embeddings where they name no hiding
+#: (the default before the sweep picked it), as they ran.
+for _method, _settings in VARIANTS.values():
+    _settings.setdefault("hide_newcomer_embedding", False)
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
 #: parts that train in it: their own actor_lr / critic_lr (None; the paper-faithful row)
 #: or about 3x it. MATD3Attention's own is 3e-3 (its parity sweep), so its higher lr is

@@ -403,10 +403,6 @@ class RoMAConfig(AlgorithmConfig):
                 f"newcomer_embedding_bound={self.newcomer_embedding_bound!r} is not allowed "
                 "with use_id_embedding=False: there is no ID embedding to bound; allowed: "
                 "'none'")
-        if self.hide_newcomer_embedding and not self.use_id_embedding:
-            raise ValueError("hide_newcomer_embedding=True is not allowed with "
-                             "use_id_embedding=False: there is no ID embedding to hide; "
-                             "allowed: False")
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")

@@ -211,12 +211,15 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "critic; online and target) are clamped, at the phase start and after every update, "
       "into the per-dimension [min, max] of the agents that do not learn, so the frozen "
       "agents never see a token embedding outside what they were trained with"),
-    S("hide_newcomer_embedding", False, BOOL, "in a few-shot phase every other agent's "
+    S("hide_newcomer_embedding", True, BOOL, "in a few-shot phase every other agent's "
       "policy sees each learning agent's policy ID embedding as it was when that agent "
       "started learning (after its start search), and only the agent's own policy sees it "
       "train; all see the trained one once everything trains again (the phase's end with "
       "few_shot_fine_tune; with few_shot it stays hidden). So the frozen agents' inputs do "
-      "not move in the phase (the critics act for no one there and see the trained one)"),
+      "not move in the phase (the critics act for no one there and see the trained one); "
+      "no effect without ID embeddings. Picked by issue 30's sweep on tuning seeds 10/11: "
+      "the same episodes to target at 3g3r and 8g8r, worst old-agent drift 0.002 against "
+      "0.083 (False before)"),
     S("remove_module_after_episodes", None, optional(int_at_least(0), "keep it"),
       "absence, in episodes, after which a departed agent's module is removed"),
     S("agent_schedule", None, SCHEDULE, "roster changes the algorithm applies, at_episode "
