@@ -146,11 +146,14 @@ def test_few_shot_fine_tune_reuses_few_shot_only_before_fine_tuning_starts():
     e = entry("fig4a_3g3r", "3g3r", {"few_shot": {"0": {**run(752), "episodes": 952},
                                                   "1": run(1200), "2": run(None),
                                                   "3": held_past}})
-    assert reproduce.same_as_few_shot(e, "3g3r", 0)["same_as"] == "few_shot"
-    assert reproduce.same_as_few_shot(e, "3g3r", 1) is None      # fine-tuning began at 1000
-    assert reproduce.same_as_few_shot(e, "3g3r", 2) is None      # never reached it
-    assert reproduce.same_as_few_shot(e, "3g3r", 3) is None      # fine-tuned in its hold
-    # hidden embeddings: the fine-tuning run reveals them at 1000, measured past it
+    shown = ["hide_newcomer_embedding=false"]
+    assert reproduce.same_as_few_shot(e, "3g3r", 0, shown)["same_as"] == "few_shot"
+    assert reproduce.same_as_few_shot(e, "3g3r", 1, shown) is None   # fine-tuning began at 1000
+    assert reproduce.same_as_few_shot(e, "3g3r", 2, shown) is None   # never reached it
+    assert reproduce.same_as_few_shot(e, "3g3r", 3, shown) is None   # fine-tuned in its hold
+    # hidden embeddings (the default): the fine-tuning run reveals them at 1000 and is
+    # measured past it
+    assert reproduce.same_as_few_shot(e, "3g3r", 0) is None
     assert reproduce.same_as_few_shot(e, "3g3r", 0, ["hide_newcomer_embedding=true"]) is None
 
 

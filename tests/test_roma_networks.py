@@ -37,7 +37,12 @@ def test_inference_only_module_has_no_critics_or_targets():
     shared = m[SHARED_MODULE_ID]
     assert not hasattr(shared, "critics") and not hasattr(shared, "target_policy")
     assert not hasattr(m["green_0"], "critic_selector")
-    assert set(m["green_0"].state_dict()) == {"policy_embedding", "policy_selector"}
+    # the trained parameters, and what the others see of the embedding (state, not trained)
+    assert set(m["green_0"].state_dict()) == {"policy_embedding", "policy_selector",
+                                              "policy_embedding_shown",
+                                              "policy_embedding_hidden"}
+    assert {n for n, _ in m["green_0"].named_parameters()} == {"policy_embedding",
+                                                               "policy_selector"}
 
 
 def test_permuting_agents_with_their_embeddings_permutes_the_outputs():

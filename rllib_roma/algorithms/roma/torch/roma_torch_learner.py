@@ -175,7 +175,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
             else None
         self.bound_embeddings()
-        self.hide_embeddings(allowed)
+        self._shown_changed = self.hide_embeddings(allowed)
 
     def _set_agent_rates(self) -> None:
         """Every agent module's optimizer rates: the phase's lr for its learning agents,
@@ -243,19 +243,24 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                     agents[a].target[name].clamp_(lo, hi)
 
     @torch.no_grad()
-    def hide_embeddings(self, learning: set | None) -> None:
+    def hide_embeddings(self, learning: set | None) -> bool:
         """``hide_newcomer_embedding``: each agent that learns in a few-shot phase shows
         the others its policy ID embedding as it is when it starts learning (kept while it
         stays in the learning set, e.g. across a restore); every other agent, and all once
-        the phase ends, show their own. A no-op without the setting (nothing hidden)."""
+        the phase ends, show their own. A no-op without the setting (nothing hidden).
+        Returns whether what any agent shows changed (the runners must get it now)."""
         hide = set(learning or ()) if self.config.hide_newcomer_embedding else set()
+        changed = False
         for module_id in self.module.keys():
             m = self.module[module_id].unwrapped()
             if module_id == SHARED_MODULE_ID or not hasattr(m, "policy_embedding_hidden"):
                 continue
             if module_id in hide and not bool(m.policy_embedding_hidden):
                 m.policy_embedding_shown.copy_(m.policy_embedding)
+                changed = True
+            changed |= bool(m.policy_embedding_hidden) != (module_id in hide)
             m.policy_embedding_hidden.fill_(module_id in hide)
+        return changed
 
     def trains_in_phase(self, module_id: str, parameter_name: str, learning: set) -> bool:
         """Whether a parameter trains during a few-shot phase in which the ``learning``
