@@ -513,12 +513,12 @@ def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ra
         moved = logits()
         assert not torch.equal(moved[newcomer], at_join[newcomer])
         assert torch.equal(moved[~newcomer], at_join[~newcomer]) is hide
-        algo.train()                                              # the runner's view
-        runner_module = algo.env_runner.module["green_1"]
-        assert bool(runner_module.policy_embedding_hidden) is hide
+        runner = algo.env_runner.module["green_1"]                # the join's weights
+        assert bool(runner.policy_embedding_hidden) is hide
         while algo.dynamic_agents.phase == "few_shot":
             algo.train()
-        assert not bool(module["green_1"].policy_embedding_hidden)
+        for m in (module["green_1"], algo.env_runner.module["green_1"]):   # revealed at once
+            assert not bool(m.policy_embedding_hidden)
         assert not torch.equal(logits()[~newcomer], at_join[~newcomer])
     finally:
         algo.stop()
