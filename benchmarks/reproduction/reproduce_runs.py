@@ -260,10 +260,11 @@ def reveal_episodes(algo, hold_episodes: int) -> int:
     embeddings only once the phase ends, so the run goes on to the phase's end and
     ``hold_episodes`` past it (the measure and the hold then cover what the reveal does
     to them); 0 otherwise (with "few_shot" the newcomers learn on after the budget, the
-    old agents stay frozen, and nothing is ever revealed)."""
+    old agents stay frozen, and nothing is ever revealed; without ID embeddings, e.g. the
+    baselines, which inherit the setting, there is nothing to hide)."""
     cfg = algo.config
-    if not getattr(cfg, "hide_newcomer_embedding", False) \
-            or cfg.adaptation_mode != "few_shot_fine_tune":
+    if not (cfg.hide_newcomer_embedding and cfg.use_id_embedding
+            and cfg.adaptation_mode == "few_shot_fine_tune"):
         return 0
     return cfg.few_shot_episodes + hold_episodes
 

@@ -51,11 +51,8 @@ class RoMALearner(Learner):
             self.share_first_learners_weights()       # random starts: one for all learners
         for module_id, source in restart.items():
             self.init_agent_modules([module_id], list(source))
-        shown_changed = False
-        if freeze:
-            self.set_trainable_agents(trainable, lr=lr)
-            # a hidden embedding shown or revealed (`hide_embeddings`): the runners act on it
-            shown_changed = getattr(self, "_shown_changed", False)
+        # True where a hidden embedding was shown or revealed: the runners act on it
+        shown_changed = self.set_trainable_agents(trainable, lr=lr) if freeze else False
         spec = self.config.rl_module_spec if new_specs else None
         weights = self.module.get_state(inference_only=True) \
             if new_specs or restart or shown_changed else None

@@ -291,10 +291,10 @@ class RoMAMultiRLModule(MultiRLModule):
             rows = torch.stack(own(f"{network}_embedding"))
             out["embedding"] = torch.zeros(S, rows.shape[-1], device=device).index_put(
                 (slots,), rows)
-            if network == "policy":
-                hidden = torch.stack([m.policy_embedding_hidden for m in mods])
+            hidden = [m.policy_embedding_hidden for m in mods] if network == "policy" else []
+            if any(bool(h) for h in hidden):       # ``hide_newcomer_embedding`` in a phase
                 out["hidden"] = torch.zeros(S, dtype=torch.bool, device=device).index_put(
-                    (slots,), hidden)
+                    (slots,), torch.stack(hidden))
                 out["shown"] = torch.zeros_like(out["embedding"]).index_put(
                     (slots,), torch.stack([m.policy_embedding_shown for m in mods]))
         if c["ensemble_heads"]:
@@ -563,9 +563,9 @@ def _seen_embeddings(tab, token_slot, self_slot):
     hidden (``hide_newcomer_embedding``), per observer, (N, T, d_e): every observer but
     its owner sees the hidden one's ``shown`` row (its start) instead of the trained one."""
     seen = _lookup(tab["embedding"], token_slot)
-    hidden = tab["hidden"][token_slot.clamp_min(0)] & (token_slot >= 0)          # (T,)
-    if not bool(hidden.any()):
+    if "hidden" not in tab:
         return seen
+    hidden = tab["hidden"][token_slot.clamp_min(0)] & (token_slot >= 0)          # (T,)
     others = token_slot.unsqueeze(0) != self_slot.unsqueeze(1)                  # (N, T)
     return torch.where((hidden & others).unsqueeze(-1),
                        _lookup(tab["shown"], token_slot), seen)

@@ -150,13 +150,14 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 for ref, p in self._optimizer_params(module_id, network) if p.requires_grad]
 
     # ------------------------------------------------------------------ few-shot
-    def set_trainable_agents(self, agent_ids=None, lr: float | None = None) -> None:
+    def set_trainable_agents(self, agent_ids=None, lr: float | None = None) -> bool:
         """Only the own parameters of ``agent_ids`` train (few-shot); None: everything.
 
         Acts on ``requires_grad`` of exactly the parameters the optimizers hold (targets
         are never trainable), which `trainable_parameters` then filters on. ``lr``: the
         learning rate of those agents' optimizers meanwhile (None: ``actor_lr`` /
-        ``critic_lr``); every other agent module gets its normal rates back.
+        ``critic_lr``); every other agent module gets its normal rates back. Returns whether
+        a hidden embedding was shown or revealed (`hide_embeddings`).
         """
         allowed = None if agent_ids is None else set(agent_ids)
         slot_index = self.module.cfg["slot_index"]
@@ -175,7 +176,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
             else None
         self.bound_embeddings()
-        self._shown_changed = self.hide_embeddings(allowed)
+        return self.hide_embeddings(allowed)
 
     def _set_agent_rates(self) -> None:
         """Every agent module's optimizer rates: the phase's lr for its learning agents,
@@ -255,10 +256,11 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             m = self.module[module_id].unwrapped()
             if module_id == SHARED_MODULE_ID or not hasattr(m, "policy_embedding_hidden"):
                 continue
-            if module_id in hide and not bool(m.policy_embedding_hidden):
+            if bool(m.policy_embedding_hidden) == (module_id in hide):
+                continue
+            if module_id in hide:
                 m.policy_embedding_shown.copy_(m.policy_embedding)
-                changed = True
-            changed |= bool(m.policy_embedding_hidden) != (module_id in hide)
+            changed = True
             m.policy_embedding_hidden.fill_(module_id in hide)
         return changed
 
