@@ -16,14 +16,16 @@ from benchmarks.studies.join_probes import (
 )
 
 
-def sweep_file(tmp_path, episodes_of, skip=(), scale_of=None):
+def sweep_file(tmp_path, episodes_of, skip=(), scale_of=None, final_of=None):
     """A transfer_sweep.json with every sweep variant on seeds 10 and 11 at 3g3r, and each
     method's finalists at 8g8r; ``episodes_of(variant, seed)``: its episodes to target at
-    3g3r (None: not reached at 1500), ``scale_of``: at 8g8r (default: the same)."""
+    3g3r (None: not reached at 1500), ``scale_of``: at 8g8r (default: the same);
+    ``final_of(variant, seed)``: its final newcomer score (default 0.0)."""
     def row(variant, size, seed, episodes):
         return {"variant": variant, "method": VARIANTS[variant][0], "size": size,
                 "seed": seed, "settings": VARIANTS[variant][1],
-                "episodes_to_target": episodes, "cap": 1500, "max_old_agents_drift": 0.5}
+                "episodes_to_target": episodes, "cap": 1500, "max_old_agents_drift": 0.5,
+                "final_newcomer_score": final_of(variant, seed) if final_of else 0.0}
 
     runs = {f"{v}/3g3r/{s}": row(v, "3g3r", s, episodes_of(v, s))
             for v in SWEEP for s in (10, 11) if (v, s) not in skip}
@@ -79,7 +81,7 @@ def test_one_setting_serves_both_sizes_the_best_at_3g3r_loses_if_it_breaks_at_8g
     assert over["pick"] == "parallel_lr3e-2"
     assert over["finalists"]["parallel_bound_lr3e-2"] == {
         "worst_median_episodes_to_target": 1500.0, "lower_bound": True,
-        "worst_median_max_old_agents_drift": 0.5}
+        "worst_median_final_newcomer_score": 0.0, "worst_median_max_old_agents_drift": 0.5}
     # the third finalist wins where the first two both break at 8g8r
     path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
                       scale_of=lambda v, s: 100 if v == "parallel" else None)
@@ -89,6 +91,31 @@ def test_one_setting_serves_both_sizes_the_best_at_3g3r_loses_if_it_breaks_at_8g
     path = sweep_file(tmp_path, lambda v, s: at_3g3r.get(v),
                       scale_of=lambda v, s: {"maac_phase250": 1400, "maac_phase500": 900}.get(v))
     assert tuned_transfer("maac_tuned", path)["variant"] == "maac_phase500"
+
+
+def test_where_nothing_reaches_the_variants_that_came_closest_are_the_finalists(tmp_path):
+    # MAAC's case: every variant at the cap (the same drift for all); the final newcomer
+    # score orders them, and a variant that reached ranks before a lower bound of the
+    # same median
+    final = {"maac_phase500_lr3e-3": 0.3, "maac_phase100": 0.25, "maac_phase250": 0.2,
+             "maac_phase1000": 0.1}
+    path = sweep_file(tmp_path, lambda v, s: None,
+                      final_of=lambda v, s: final.get(v, -1.0) + (0.05 if s == 10 else 0.0))
+    doc = json.loads(path.read_text())
+    assert finalists(doc, "maac") == ["maac_phase500_lr3e-3", "maac_phase100",
+                                      "maac_phase250"]
+    # the pick over sizes by the worse size's final score
+    for run in doc["runs"].values():
+        if run["size"] == "8g8r" and run["variant"] == "maac_phase100":
+            run["final_newcomer_score"] = 0.9
+        if run["size"] == "8g8r" and run["variant"] == "maac_phase500_lr3e-3":
+            run["final_newcomer_score"] = -0.5
+    assert pick_over_sizes(doc)["maac"]["pick"] == "maac_phase100"
+    # reached at the cap on one seed, and not on the other: the same median, reached first
+    reached = {("maac_phase1000", 10): 1500, ("maac_phase1000", 11): 1500}
+    path = sweep_file(tmp_path, lambda v, s: reached.get((v, s)),
+                      final_of=lambda v, s: final.get(v, -1.0))
+    assert finalists(json.loads(path.read_text()), "maac")[0] == "maac_phase1000"
 
 
 def test_a_sweep_without_its_finalists_at_8g8r_is_refused(tmp_path):

@@ -190,8 +190,12 @@ def summarize(run: dict) -> dict:
 def picks(doc: dict) -> dict:
     """One rule for every method, per size: the variant with the smallest median over its
     seeds of episodes to target (reached and held; a run that did not reach counts at its
-    cap, and the median is then a lower bound), ties to the smaller median worst drift.
-    Only variants run on every seed any variant of that size ran on compete."""
+    cap, and the median is then a lower bound). Ties: reached before a lower bound; among
+    lower bounds, the higher median final newcomer score (how close it came: where nothing
+    reaches, as for MAAC, every variant ties at the cap, and the drift, set by the
+    transfer's re-initialised encoders before the phase can matter, is the same for every
+    phase at one lr); then the smaller median worst drift. Only variants run on every
+    seed any variant of that size ran on compete."""
     import numpy as np
 
     rows: dict = {}
@@ -214,16 +218,27 @@ def picks(doc: dict) -> dict:
                 "lower_bound": any(r["episodes_to_target"] is None for r in runs),
                 "reached_held": sum(r["episodes_to_target"] is not None for r in runs),
                 "seeds": sorted(seeds),
+                "median_final_newcomer_score": float(np.median(
+                    [r["final_newcomer_score"] for r in runs])),
                 "median_max_old_agents_drift": float(np.median(drift)) if drift else None}
         if not table:
             continue
-        ranked = sorted(table, key=lambda v: (table[v]["median_episodes_to_target"],
-                                              table[v]["median_max_old_agents_drift"] or 0.0,
-                                              v))
+        ranked = sorted(table, key=lambda v: rank_key(
+            table[v]["median_episodes_to_target"], table[v]["lower_bound"],
+            table[v]["median_final_newcomer_score"], table[v]["median_max_old_agents_drift"],
+            v))
         out.setdefault(size, {})[method] = {"pick": ranked[0], "ranked": ranked,
                                             "variants": table,
                                             "paper_faithful": PAPER_FAITHFUL.get(method)}
     return out
+
+
+def rank_key(episodes: float, lower_bound: bool, final_score: float, drift: float | None,
+             variant: str) -> tuple:
+    """`picks`' and `pick_over_sizes`' order: fewer episodes; at equal episodes reached
+    first, and a lower bound by its higher final score; then less drift; then the name."""
+    return (episodes, lower_bound, -final_score if lower_bound else 0.0, drift or 0.0,
+            variant)
 
 
 def finalists(doc: dict, method: str) -> list[str]:
@@ -248,8 +263,9 @@ def missing_sweep_runs(doc: dict, method: str, seeds=None) -> list[tuple[str, in
 def pick_over_sizes(doc: dict) -> dict:
     """Per method, the one setting for every size: among its finalists that ran on every
     seed at both `SWEEP_SIZE` and `SCALE_SIZE`, the smallest worst-size median of episodes
-    to target (not reached: at the cap, a lower bound), ties to the smaller worst-size
-    drift. Methods without their finalists' `SCALE_SIZE` runs are left out."""
+    to target (not reached: at the cap, a lower bound), ties as in `picks` (`rank_key`;
+    the worse size's final score, the worse size's drift). Methods without their
+    finalists' `SCALE_SIZE` runs are left out."""
     by_size = picks(doc)
     out = {}
     for method in sorted({r["method"] for r in doc["runs"].values()}):
@@ -264,12 +280,17 @@ def pick_over_sizes(doc: dict) -> dict:
                         t["variants"][v]["median_episodes_to_target"] for t in (sweep, scale)),
                      "lower_bound": any(t["variants"][v]["lower_bound"]
                                         for t in (sweep, scale)),
+                     "worst_median_final_newcomer_score": min(
+                        t["variants"][v]["median_final_newcomer_score"]
+                        for t in (sweep, scale)),
                      "worst_median_max_old_agents_drift": max(
                         t["variants"][v]["median_max_old_agents_drift"] or 0.0
                         for t in (sweep, scale))}
                  for v in candidates}
-        best = min(table, key=lambda v: (table[v]["worst_median_episodes_to_target"],
-                                         table[v]["worst_median_max_old_agents_drift"], v))
+        best = min(table, key=lambda v: rank_key(
+            table[v]["worst_median_episodes_to_target"], table[v]["lower_bound"],
+            table[v]["worst_median_final_newcomer_score"],
+            table[v]["worst_median_max_old_agents_drift"], v))
         out[method] = {"pick": best, "finalists": table, "sizes": [SWEEP_SIZE, SCALE_SIZE],
                        "paper_faithful": PAPER_FAITHFUL.get(method)}
     return out
