@@ -306,7 +306,9 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             loop["references"] = references_at_join(algo, size, loop["newcomers"],
                                                     old_weights, args)
     newcomers = loop["newcomers"]
-    min_episodes = reveal_episodes(algo, args.hold_episodes)
+    # --min-episodes (join_probes' diagnostics): train on past a phase's end regardless
+    min_episodes = max(reveal_episodes(algo, args.hold_episodes),
+                       getattr(args, "min_episodes", 0) or 0)
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),
                             "newcomer_score", target, cap, args,

@@ -85,6 +85,16 @@ VARIANTS = {
     "parallel_lr1_full2_search50_hidden": ("few_shot", {
         **HIDDEN, "few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2,
         "init_search_total_episodes": 50}),
+    # Few-Shot + Fine-Tune (the paper's 1000-episode phase, then everything trains): the
+    # reveal at the phase's end, measured past it (report seed 1 at 3g3r fell to −4.0 at
+    # the reveal, its newcomer's embedding 54 from its start against the old agents'
+    # spread of 2). Diagnostics (`--out benchmarks/results/fine_tune_reveal.json`), not
+    # sweep variants.
+    "reveal_hidden": ("few_shot_fine_tune", {**HIDDEN, "few_shot_lr": 1.0,
+                                             "few_shot_lr_full_up_to": 2}),
+    "reveal_unhidden": ("few_shot_fine_tune", {"hide_newcomer_embedding": False,
+                                               "few_shot_lr": 1.0,
+                                               "few_shot_lr_full_up_to": 2}),
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
@@ -317,7 +327,8 @@ def plot(doc: dict, path: Path) -> None:
             for r in (r for r in runs if r["variant"] == variant):
                 reached = r["episodes_to_target"] is not None
                 y = r["episodes_to_target"] if reached else r["cap"]
-                colour = {"few_shot": "C0", "matd3_attention": "C1", "maac": "C2"}[
+                colour = {"few_shot": "C0", "matd3_attention": "C1", "maac": "C2",
+                          "few_shot_fine_tune": "C3"}[
                     method_of[variant]]
                 ax.scatter(x + (0.12 if r["seed"] % 2 else -0.12), y, s=40,
                            facecolors=colour if reached else "none", edgecolors=colour)
@@ -385,6 +396,10 @@ def main(argv=None):
     p.add_argument("--hold-episodes", type=int, default=200)
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--checkpoint-minutes", type=float, default=10)
+    p.add_argument("--min-episodes", type=int, default=0,
+                   help="every run trains at least this long, reached or not (a "
+                        "diagnostic of what comes after a crossing, e.g. a fine-tuning "
+                        "phase's end; the sweep leaves it at 0)")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--plot-only", action="store_true",
                    help="only recompute the picks and write the PNG beside --out")
@@ -415,7 +430,7 @@ def main(argv=None):
         "--cap", args.cap, "--eval-every", args.eval_every, "--eval-episodes",
         args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
         args.hold_episodes, "--num-envs", args.num_envs, "--checkpoint-minutes",
-        args.checkpoint_minutes)]
+        args.checkpoint_minutes, "--min-episodes", args.min_episodes)]
     out = Path(args.out)
     for seed in args.seeds:
         doc = merge(out, lambda d: None)
