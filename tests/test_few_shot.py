@@ -524,6 +524,52 @@ def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ra
         algo.stop()
 
 
+@pytest.mark.parametrize("reveal", [True, False])
+def test_an_unrevealed_newcomer_embedding_stays_hidden_when_everything_trains(ray_session,
+                                                                              reveal):
+    """``reveal_newcomer_embedding=False``: after few_shot_fine_tune's phase the others
+    (whose weights now train) still see the newcomer's start, so moving its embedding
+    moves only its own logits, on the learner and on the runner; with the default they
+    see it at once."""
+    from roma_helpers import joint_batch
+
+    algo = config(new_agent_init="random", hide_newcomer_embedding=True,
+                  reveal_newcomer_embedding=reveal, adaptation_mode="few_shot_fine_tune",
+                  few_shot_episodes=4).build_algo()
+    try:
+        train_until_learning(algo)
+        module = local_learner(algo).module
+        algo.add_agents("green")
+        start = module["green_1"].policy_embedding.detach().clone()
+        while algo.dynamic_agents.phase == "few_shot":
+            algo.train()
+        algo.train()                                              # everything trains
+        assert algo.dynamic_agents.phase != "few_shot"
+        probe = RoMAConfig().environment("finding_home", env_config={
+            **FH, "num_green": 2}).make_probe_env()
+        b = joint_batch(probe, steps=4)
+        rows = b["slot"].flatten()
+        newcomer = rows == module.slot_of("green_1")
+
+        def logits():
+            with torch.no_grad():
+                return module.policy_logits(b["tokens"].flatten(0, 1),
+                                            b["mask"].flatten(0, 1), rows)
+
+        before = logits()
+        with torch.no_grad():
+            module["green_1"].policy_embedding.add_(5.0)
+        after = logits()
+        assert not torch.equal(after[newcomer], before[newcomer])
+        assert torch.equal(after[~newcomer], before[~newcomer]) is not reveal
+        for m in (module["green_1"], algo.env_runner.module["green_1"]):
+            assert bool(m.policy_embedding_hidden) is not reveal
+        if not reveal:
+            assert torch.equal(module["green_1"].policy_embedding_shown, start)
+    finally:
+        algo.stop()
+
+
 def test_a_hidden_newcomer_embedding_stays_hidden_across_a_restore(ray_session, tmp_path):
     """A checkpoint inside the phase keeps what the others see (the start, not the
     trained embedding), on the learner and on the runner, and the restored run goes on

@@ -51,21 +51,24 @@ def test_a_crossing_at_the_cap_is_held_for_the_whole_window_past_it(falls):
     assert out["episodes_to_target"] == (None if falls else 52)
 
 
-@pytest.mark.parametrize("hide, mode, embeddings", [
-    (False, "few_shot_fine_tune", True), (True, "few_shot_fine_tune", True),
-    (True, "few_shot", True), (True, "few_shot_fine_tune", False)])
+@pytest.mark.parametrize("hide, mode, embeddings, revealed", [
+    (False, "few_shot_fine_tune", True, True), (True, "few_shot_fine_tune", True, True),
+    (True, "few_shot", True, True), (True, "few_shot_fine_tune", False, True),
+    (True, "few_shot_fine_tune", True, False)])
 def test_a_run_that_hides_the_newcomers_embeddings_is_measured_past_the_reveal(
-        hide, mode, embeddings):
+        hide, mode, embeddings, revealed):
     """With ``hide_newcomer_embedding`` and fine-tuning after the phase, the old agents see
     the trained embeddings only once the phase ends: the run trains on to the phase's end
     + the hold, and a score that falls after the reveal counts as not reached. Without it,
     or with "few_shot" (nothing is revealed: the old agents stay frozen and the newcomers
     go on learning, hidden), or without ID embeddings (the baselines inherit the setting;
-    nothing to hide), the run stops at its crossing + the hold, as every other run."""
+    nothing to hide), or with ``reveal_newcomer_embedding=False`` (hidden for good), the
+    run stops at its crossing + the hold, as every other run."""
     algo = FakeAlgo()
     algo.config = SimpleNamespace(hide_newcomer_embedding=hide, few_shot_episodes=100,
-                                  adaptation_mode=mode, use_id_embedding=embeddings)
-    reveal = hide and embeddings and mode == "few_shot_fine_tune"
+                                  adaptation_mode=mode, use_id_embedding=embeddings,
+                                  reveal_newcomer_embedding=revealed)
+    reveal = hide and revealed and embeddings and mode == "few_shot_fine_tune"
     minimum = reproduce_runs.reveal_episodes(algo, 40)
     assert minimum == (140 if reveal else 0)
     out = reproduce_runs.run_to_target(algo, falling_after(algo, 120), "newcomer_score", 0.5,

@@ -106,12 +106,13 @@ def same_as_few_shot(entry, size, seed, join_setting=None) -> dict | None:
     """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
     same seed, the same settings and the same frozen set until then. Where Few-Shot reached
     the target and its run (with the hold) ended by 1000 episodes, that run is Few-Shot +
-    Fine-Tune's as well. Not with ``hide_newcomer_embedding``: the fine-tuning run reveals
-    the embeddings at 1000 and is measured past that (`reproduce_runs.reveal_episodes`)."""
-    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER, hides_embeddings
+    Fine-Tune's as well. Not where hidden embeddings are revealed (the defaults): the
+    fine-tuning run reveals them at 1000 and is measured past that
+    (`reproduce_runs.reveal_episodes`)."""
+    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER, reveals_embeddings
 
     run = entry["runs"].get(size, {}).get("few_shot", {}).get(str(seed))
-    if hides_embeddings("few_shot_fine_tune", join_setting):
+    if reveals_embeddings("few_shot_fine_tune", join_setting):
         return None
     if run and run["episodes_to_target"] is not None \
             and run.get("episodes", run["episodes_to_target"]) <= FINE_TUNE_AFTER:

@@ -114,15 +114,17 @@ def join_settings(method: str, items) -> dict:
     return {**parsed.get("*", {}), **parsed.get(method, {})}
 
 
-def hides_embeddings(method: str, items) -> bool:
-    """Whether ``method``'s runs hide the newcomers' embeddings in the phase: its join
-    settings, else RoMA's default."""
+def reveals_embeddings(method: str, items) -> bool:
+    """Whether ``method``'s runs hide the newcomers' embeddings in the phase and reveal
+    them at its end (``hide_newcomer_embedding`` and ``reveal_newcomer_embedding``): its
+    join settings, else RoMA's defaults."""
     from rllib_roma import RoMAConfig
 
     if method == "scratch" or not JOIN_METHODS[method][0].startswith("RoMA"):
         return False
-    return bool({**JOIN_METHODS[method][1], **join_settings(method, items)}.get(
-        "hide_newcomer_embedding", RoMAConfig().hide_newcomer_embedding))
+    settings, defaults = {**JOIN_METHODS[method][1], **join_settings(method, items)}, RoMAConfig()
+    return all(bool(settings.get(k, getattr(defaults, k)))
+               for k in ("hide_newcomer_embedding", "reveal_newcomer_embedding"))
 
 
 # ---------------------------------------------------------------------------- building
@@ -259,12 +261,13 @@ def reveal_episodes(algo, hold_episodes: int) -> int:
     ``adaptation_mode="few_shot_fine_tune"`` the old agents see the newcomers' trained
     embeddings only once the phase ends, so the run goes on to the phase's end and
     ``hold_episodes`` past it (the measure and the hold then cover what the reveal does
-    to them); 0 otherwise (with "few_shot" the newcomers learn on after the budget, the
+    to them); 0 otherwise (``reveal_newcomer_embedding=False`` reveals nothing; with
+    "few_shot" the newcomers learn on after the budget, the
     old agents stay frozen, and nothing is ever revealed; without ID embeddings, e.g. the
     baselines, which inherit the setting, there is nothing to hide)."""
     cfg = algo.config
-    if not (cfg.hide_newcomer_embedding and cfg.use_id_embedding
-            and cfg.adaptation_mode == "few_shot_fine_tune"):
+    if not (cfg.hide_newcomer_embedding and cfg.reveal_newcomer_embedding
+            and cfg.use_id_embedding and cfg.adaptation_mode == "few_shot_fine_tune"):
         return 0
     return cfg.few_shot_episodes + hold_episodes
 

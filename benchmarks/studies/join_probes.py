@@ -92,6 +92,9 @@ VARIANTS = {
     # sweep variants.
     "reveal_hidden": ("few_shot_fine_tune", {**HIDDEN, "few_shot_lr": 1.0,
                                              "few_shot_lr_full_up_to": 2}),
+    "reveal_never": ("few_shot_fine_tune", {**HIDDEN, "reveal_newcomer_embedding": False,
+                                            "few_shot_lr": 1.0,
+                                            "few_shot_lr_full_up_to": 2}),
     "reveal_unhidden": ("few_shot_fine_tune", {"hide_newcomer_embedding": False,
                                                "few_shot_lr": 1.0,
                                                "few_shot_lr_full_up_to": 2}),

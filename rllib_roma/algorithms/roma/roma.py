@@ -221,6 +221,7 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         hide_newcomer_embedding: bool = NotProvided,
+        reveal_newcomer_embedding: bool = NotProvided,
         remove_module_after_episodes: int | None = NotProvided,
         agent_schedule: list | None = NotProvided,
         **unknown,

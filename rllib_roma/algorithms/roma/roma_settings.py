@@ -220,6 +220,13 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "no effect without ID embeddings. Picked by issue 30's sweep on tuning seeds 10/11: "
       "the same episodes to target at 3g3r and 8g8r, worst old-agent drift 0.002 against "
       "0.083 (False before)"),
+    S("reveal_newcomer_embedding", True, BOOL, "with hide_newcomer_embedding and "
+      "few_shot_fine_tune: whether the others see a newcomer's trained policy ID embedding "
+      "once everything trains again. False: they keep seeing it as it was when it started "
+      "learning, for good, and only its own policy sees it train (at 3g3r its embedding "
+      "ends the 1000-episode phase 12-54 from its start, the old agents' spread is 2; "
+      "revealed at once, the newcomer score fell from 0.56 to -0.61 on tuning seed 11 and "
+      "to -4.0 on report seed 1 before fine-tuning repaired it)"),
     S("remove_module_after_episodes", None, optional(int_at_least(0), "keep it"),
       "absence, in episodes, after which a departed agent's module is removed"),
     S("agent_schedule", None, SCHEDULE, "roster changes the algorithm applies, at_episode "

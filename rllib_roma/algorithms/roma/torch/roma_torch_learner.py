@@ -248,13 +248,16 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         """``hide_newcomer_embedding``: each agent that learns in a few-shot phase shows
         the others its policy ID embedding as it is when it starts learning (kept while it
         stays in the learning set, e.g. across a restore); every other agent, and all once
-        the phase ends, show their own. A no-op without the setting (nothing hidden).
+        the phase ends, show their own; with ``reveal_newcomer_embedding=False`` one that
+        is hidden stays hidden for good. A no-op without the setting (nothing hidden).
         Returns whether what any agent shows changed (the runners must get it now)."""
         hide = set(learning or ()) if self.config.hide_newcomer_embedding else set()
         changed = False
         for module_id in self.module.keys():
             m = self.module[module_id].unwrapped()
             if module_id == SHARED_MODULE_ID or not hasattr(m, "policy_embedding_hidden"):
+                continue
+            if not self.config.reveal_newcomer_embedding and bool(m.policy_embedding_hidden):
                 continue
             if bool(m.policy_embedding_hidden) == (module_id in hide):
                 continue
