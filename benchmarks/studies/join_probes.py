@@ -30,6 +30,7 @@ from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
 HIDDEN = {"hide_newcomer_embedding": True}
+LR1_FULL2 = {"few_shot_lr": 1.0, "few_shot_lr_full_up_to": 2}   # today's phase lr
 #: variant -> (join method, its `dynamic_agents` settings on top, as --join-setting).
 VARIANTS = {
     "parallel": ("few_shot", {}),
@@ -90,14 +91,11 @@ VARIANTS = {
     # the reveal, its newcomer's embedding 54 from its start against the old agents'
     # spread of 2). Diagnostics (`--out benchmarks/results/fine_tune_reveal.json`), not
     # sweep variants.
-    "reveal_hidden": ("few_shot_fine_tune", {**HIDDEN, "few_shot_lr": 1.0,
-                                             "few_shot_lr_full_up_to": 2}),
-    "reveal_never": ("few_shot_fine_tune", {**HIDDEN, "reveal_newcomer_embedding": False,
-                                            "few_shot_lr": 1.0,
-                                            "few_shot_lr_full_up_to": 2}),
-    "reveal_unhidden": ("few_shot_fine_tune", {"hide_newcomer_embedding": False,
-                                               "few_shot_lr": 1.0,
-                                               "few_shot_lr_full_up_to": 2}),
+    "reveal_hidden": ("few_shot_fine_tune", {**HIDDEN, **LR1_FULL2}),
+    "reveal_never": ("few_shot_fine_tune", {**HIDDEN, **LR1_FULL2,
+                                            "reveal_newcomer_embedding": False}),
+    "reveal_unhidden": ("few_shot_fine_tune", {**LR1_FULL2,
+                                               "hide_newcomer_embedding": False}),
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
