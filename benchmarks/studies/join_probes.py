@@ -347,6 +347,50 @@ def plot(doc: dict, path: Path) -> None:
     save(fig, path.with_suffix(".png"))
 
 
+def plot_curves(doc: dict, path: Path) -> None:
+    """Per size and method: each run's newcomer score (against its seed's target) and
+    old-agent drift over episodes, so what a phase's end does (e.g. a Fine-Tune run's
+    reveal) shows as a curve, not only as a count. Written beside ``path`` as
+    ``<stem>_curves.png``."""
+    from benchmarks.lib.plotting import pyplot, save
+
+    plt = pyplot()
+    runs = list(doc["runs"].values())
+    sizes = sorted({r["size"] for r in runs})
+    methods = sorted({r["method"] for r in runs})
+    if not runs:
+        return
+    fig, axes = plt.subplots(2 * len(sizes), len(methods), squeeze=False, sharex=True,
+                             figsize=(6.5 * len(methods), 3.4 * 2 * len(sizes)))
+    for i, size in enumerate(sizes):
+        for j, method in enumerate(methods):
+            score_ax, drift_ax = axes[2 * i, j], axes[2 * i + 1, j]
+            mine = [r for r in runs if r["size"] == size and r["method"] == method]
+            variants = sorted({r["variant"] for r in mine})
+            for r in mine:
+                colour = f"C{variants.index(r['variant']) % 10}"
+                style = "-" if r["seed"] % 2 == 0 else "--"
+                x = [pt["episodes"] for pt in r["curve"]]
+                label = f"{r['variant']} seed {r['seed']}"
+                score_ax.plot(x, [pt["newcomer_score"] for pt in r["curve"]], style,
+                              color=colour, lw=1.2, label=label)
+                drift_ax.plot(x, [pt.get("old_agents_drift") or 0.0 for pt in r["curve"]],
+                              style, color=colour, lw=1.2, label=label)
+            for seed in sorted({r["seed"] for r in mine}):
+                target = doc["targets"][str(seed)]["join_target"]
+                score_ax.axhline(target, color="grey", lw=0.8,
+                                 ls="-" if seed % 2 == 0 else "--")
+            drift_ax.axhline(0.10, color="red", lw=0.8, ls=":")
+            score_ax.set_ylim(bottom=max(-2.0, score_ax.get_ylim()[0]))
+            score_ax.set_title(f"{size} {method}: newcomer score (grey: target; "
+                               "solid seed 10, dashed seed 11)", fontsize=9)
+            drift_ax.set_title(f"{size} {method}: old-agent drift (red: the 0.10 target)",
+                               fontsize=9)
+            drift_ax.set_xlabel("episodes since the join")
+            score_ax.legend(fontsize=6, ncol=2)
+    save(fig, path.with_name(path.stem + "_curves.png"))
+
+
 def merge(path: Path, update) -> dict:
     """Read-merge-write under a lock (two probe processes may share ``path``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -409,8 +453,9 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.plot_only:                     # reads the file, writes only the PNG
         doc = json.loads(Path(args.out).read_text())
-        return plot({**doc, "picks": picks(doc), "pick_over_sizes": pick_over_sizes(doc)},
-                    Path(args.out))
+        plot({**doc, "picks": picks(doc), "pick_over_sizes": pick_over_sizes(doc)},
+             Path(args.out))
+        return plot_curves(doc, Path(args.out))
     if "sweep" in args.variants:
         args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
     if "finalists" in args.variants:       # of the methods whose SWEEP_SIZE sweep is whole
@@ -462,7 +507,9 @@ def main(argv=None):
                                                                 pick_over_sizes(d))))
                 print(f"[probe {key}] {json.dumps({k: row[k] for k in row if k != 'curve'})}",
                       flush=True)
-    plot(merge(out, lambda d: None), out)
+    doc = merge(out, lambda d: None)
+    plot(doc, out)
+    plot_curves(doc, out)
 
 
 if __name__ == "__main__":
