@@ -141,8 +141,11 @@ for _method, (_name, _lr) in HIGHER_LR.items():
 #: line search, ×3 a step, at that variant's phase), as RoMA's went on from 1e-2 to 1 and
 #: down to 1e-3. MATD3Attention: phase 250 at 1e-2 (median 1302, against 1426 at its own
 #: 3e-3 and ≥ 1400 at phase 500 at 1e-2) → 3e-2; then phase 500 at its own 3e-3 (1226)
-#: → 1e-3. Each added before any run of it.
-EDGE_LR = {"matd3_attention": [(250, "3e-2", 3e-2), (500, "1e-3", 1e-3)]}
+#: → 1e-3. MAAC (nothing reached in its 16 runs; ranked by the final newcomer score):
+#: phase 1000 at 3e-3 (median 0.325, against 0.32 at phase 500 at 3e-3) → 1e-2. Each
+#: added before any run of it.
+EDGE_LR = {"matd3_attention": [(250, "3e-2", 3e-2), (500, "1e-3", 1e-3)],
+           "maac": [(1000, "1e-2", 1e-2)]}
 for _method, _points in EDGE_LR.items():
     for _phase, _name, _lr in _points:
         VARIANTS[f"{_method}_phase{_phase}_lr{_name}"] = transfer_at_lr(_method, _phase, _lr)
