@@ -369,6 +369,10 @@ def plot_curves(doc: dict, path: Path) -> None:
         for j, method in enumerate(methods):
             score_ax, drift_ax = axes[2 * i, j], axes[2 * i + 1, j]
             mine = [r for r in runs if r["size"] == size and r["method"] == method]
+            if not mine:                   # e.g. a method whose finalists have not run
+                score_ax.set_axis_off()
+                drift_ax.set_axis_off()
+                continue
             variants = sorted({r["variant"] for r in mine})
             for r in mine:
                 colour = f"C{variants.index(r['variant']) % 10}"
@@ -391,7 +395,7 @@ def plot_curves(doc: dict, path: Path) -> None:
                                fontsize=9)
             drift_ax.set_xlabel("episodes since the join")
             score_ax.legend(fontsize=6, ncol=2)
-    save(fig, path.with_name(path.stem + "_curves.png"))
+    save(fig, path.with_name(path.stem + "_curves.png"), dpi=72)
 
 
 def merge(path: Path, update) -> dict:
