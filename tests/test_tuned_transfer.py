@@ -58,8 +58,9 @@ def test_the_pick_is_the_smallest_median_over_the_tuning_seeds(tmp_path):
 
 def test_an_incomplete_sweep_is_refused_with_the_command_that_completes_it(tmp_path):
     path = sweep_file(tmp_path, lambda v, s: None, skip={("maac_phase250", 11)})
-    with pytest.raises(SystemExit, match="lacks 1 of its 16 runs at 3g3r.*maac_phase250 seed 11"
-                                         ".*join_probes"):
+    runs = 2 * sum(VARIANTS[v][0] == "maac" for v in SWEEP)     # both tuning seeds
+    with pytest.raises(SystemExit, match=f"lacks 1 of its {runs} runs at 3g3r.*maac_phase250 "
+                                         "seed 11.*join_probes"):
         tuned_transfer("maac_tuned", path)
     # MATD3 + Attention's part of the same sweep is complete
     assert tuned_transfer("matd3_attention_tuned", path)["variant"].startswith("matd3_")
