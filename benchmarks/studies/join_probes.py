@@ -381,7 +381,8 @@ def plot_curves(doc: dict, path: Path) -> None:
                 label = f"{r['variant']} seed {r['seed']}"
                 score_ax.plot(x, [pt["newcomer_score"] for pt in r["curve"]], style,
                               color=colour, lw=1.2, label=label)
-                drift_ax.plot(x, [pt.get("old_agents_drift") or 0.0 for pt in r["curve"]],
+                drift = [pt.get("old_agents_drift") for pt in r["curve"]]
+                drift_ax.plot(x, [float("nan") if d is None else d for d in drift],  # gap
                               style, color=colour, lw=1.2, label=label)
             for seed in sorted({r["seed"] for r in mine}):
                 target = doc["targets"][str(seed)]["join_target"]
@@ -454,11 +455,11 @@ def main(argv=None):
                         "phase's end; the sweep leaves it at 0)")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--plot-only", action="store_true",
-                   help="only recompute the picks and write the PNG beside --out")
+                   help="only recompute the picks and write the PNGs beside --out")
     add_worker_args(p)
     p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.plot_only:                     # reads the file, writes only the PNG
+    if args.plot_only:                     # reads the file, writes only the PNGs
         doc = json.loads(Path(args.out).read_text())
         plot({**doc, "picks": picks(doc), "pick_over_sizes": pick_over_sizes(doc)},
              Path(args.out))
