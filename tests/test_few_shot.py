@@ -300,8 +300,8 @@ def _train_until_updates(algo, n):
 
 
 def warmup_config(**dynamic):
-    return config(few_shot_lr=0.02, few_shot_lr_warmup_updates=5, few_shot_episodes=400,
-                  new_agent_init="all_mean", **dynamic)
+    return config(**{"few_shot_lr": 0.02, "few_shot_lr_warmup_updates": 5,
+                     "few_shot_episodes": 400, "new_agent_init": "all_mean", **dynamic})
 
 
 def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
@@ -319,6 +319,26 @@ def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
         assert sorted(seen) == [0, 2, 4, 6]
         assert {u: sorted(r) for u, r in seen.items()} == \
             {u: [pytest.approx(0.02 * min(1, (u + 1) / 5))] for u in seen}
+    finally:
+        algo.stop()
+
+
+def test_few_shot_lr_halves_every_half_life_of_a_newcomers_updates(ray_session):
+    """Update u of a newcomer's phase runs at few_shot_lr x 0.5 ** (u / 4) (no warm-up;
+    2 updates per iteration here: u = 0, 2, 4, ...); the old agents keep theirs."""
+    algo = warmup_config(few_shot_lr_warmup_updates=0,
+                         few_shot_lr_half_life_updates=4).build_algo()
+    try:
+        _train_until_updates(algo, 1)                  # learning has started
+        algo.add_agents("green")
+        start, seen = _updates(algo), {}
+        while _updates(algo) - start <= 8:
+            seen[_updates(algo) - start] = _agent_rates(algo, "green_1")
+            assert _agent_rates(algo, "green_0") == {1e-3}
+            algo.train()
+        assert sorted(seen) == [0, 2, 4, 6, 8]
+        assert {u: sorted(r) for u, r in seen.items()} == \
+            {u: [pytest.approx(0.02 * 0.5 ** (u / 4))] for u in seen}
     finally:
         algo.stop()
 
@@ -377,6 +397,8 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
     ({"few_shot_lr": "fast"}, r"few_shot_lr='fast' is not allowed"),
     ({"few_shot_lr_full_up_to": 0}, r"few_shot_lr_full_up_to=0 is not allowed"),
     ({"few_shot_lr_warmup_updates": -1}, r"few_shot_lr_warmup_updates=-1 is not allowed"),
+    ({"few_shot_lr_half_life_updates": 2.5},
+     r"few_shot_lr_half_life_updates=2.5 is not allowed"),
     ({"init_search_episodes": -1}, r"init_search_episodes=-1 is not allowed"),
     ({"init_search_design": "fast"}, r"init_search_design='fast' is not allowed.*"
                                      r"\['parallel', 'sequential'\]"),

@@ -218,6 +218,7 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_lr: float | None = NotProvided,
         few_shot_lr_full_up_to: int | None = NotProvided,
         few_shot_lr_warmup_updates: int = NotProvided,
+        few_shot_lr_half_life_updates: int = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         hide_newcomer_embedding: bool = NotProvided,

@@ -203,6 +203,12 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "ramps up linearly over its first this-many learner updates in the phase (update "
       "u at lr x (u + 1) / this; 0: the full lr from the first): Adam's first steps "
       "move every coordinate by about the lr"),
+    S("few_shot_lr_half_life_updates", 0, int_at_least(0), "a learning agent's phase lr "
+      "halves every this-many of its learner updates in the phase (update u at lr x "
+      "0.5 ** (u / this), after any warm-up's ramp; 0: no decay). Off by default: at lr 1 "
+      "(1/6 each) the 12 newcomers of tuning seed 11 at 8g8r reached the target at 100, "
+      "rose to 1.60 at 400 and decayed to -1.21 by 952 with the old agents unmoved "
+      "(benchmarks/results/fine_tune_reveal.json); a sweep decides"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),

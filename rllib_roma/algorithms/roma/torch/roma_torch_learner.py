@@ -180,30 +180,35 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
 
     def _set_agent_rates(self) -> None:
         """Every agent module's optimizer rates: the phase's lr for its learning agents,
-        warmed up over their first ``few_shot_lr_warmup_updates`` updates; the normal
-        ("base_lr") rates for every other agent."""
+        warmed up over their first ``few_shot_lr_warmup_updates`` updates and halved every
+        ``few_shot_lr_half_life_updates``; the normal ("base_lr") rates for every other
+        agent."""
         warmup = self.config.few_shot_lr_warmup_updates
+        half_life = self.config.few_shot_lr_half_life_updates
         updates = self._phase_updates or {}
         for module_id in self.module.keys():
             if module_id == SHARED_MODULE_ID:
                 continue
             rate = None
             if self._phase_lr is not None and module_id in updates:
-                rate = self._phase_lr * (min(1.0, (updates[module_id] + 1) / warmup)
-                                         if warmup else 1.0)
+                u = updates[module_id]
+                rate = self._phase_lr * (min(1.0, (u + 1) / warmup) if warmup else 1.0) \
+                    * (0.5 ** (u / half_life) if half_life else 1.0)
             for _, optimizer in self.get_optimizers_for_module(module_id):
                 for group in optimizer.param_groups:
                     group["lr"] = group["base_lr"] if rate is None else rate
 
     def _count_phase_update(self) -> None:
-        """One more learner update for every learning agent; their warm-up moves on."""
+        """One more learner update for every learning agent; their warm-up and decay
+        move on."""
         if not self._phase_updates:
             return
-        warming = self._phase_lr is not None and any(
-            n + 1 < self.config.few_shot_lr_warmup_updates
-            for n in self._phase_updates.values())
+        moving = self._phase_lr is not None and (
+            self.config.few_shot_lr_half_life_updates > 0 or any(
+                n + 1 < self.config.few_shot_lr_warmup_updates
+                for n in self._phase_updates.values()))
         self._phase_updates = {a: n + 1 for a, n in self._phase_updates.items()}
-        if warming:
+        if moving:
             self._set_agent_rates()
 
     @override(TorchLearner)
