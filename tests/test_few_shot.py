@@ -304,43 +304,39 @@ def warmup_config(**dynamic):
                      "few_shot_episodes": 400, "new_agent_init": "all_mean", **dynamic})
 
 
-def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
-    """Update u of a newcomer's phase runs at few_shot_lr x (u + 1) / 5 (2 updates per
-    iteration here: u = 0, 2, 4, ...), then at few_shot_lr; the old agents keep theirs."""
-    algo = warmup_config().build_algo()
+def _newcomer_rates_per_update(cfg, updates: int) -> dict:
+    """A newcomer's optimizer rates at each of its phase's first ``updates`` learner
+    updates (2 per iteration here: u = 0, 2, 4, ...), checking that the old agent keeps
+    its own rate throughout."""
+    algo = cfg.build_algo()
     try:
         _train_until_updates(algo, 1)                  # learning has started
         algo.add_agents("green")
         start, seen = _updates(algo), {}
-        while _updates(algo) - start <= 6:
-            seen[_updates(algo) - start] = _agent_rates(algo, "green_1")
+        while _updates(algo) - start <= updates:
+            seen[_updates(algo) - start] = sorted(_agent_rates(algo, "green_1"))
             assert _agent_rates(algo, "green_0") == {1e-3}
             algo.train()
-        assert sorted(seen) == [0, 2, 4, 6]
-        assert {u: sorted(r) for u, r in seen.items()} == \
-            {u: [pytest.approx(0.02 * min(1, (u + 1) / 5))] for u in seen}
+        return seen
     finally:
         algo.stop()
+
+
+def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
+    """Update u of a newcomer's phase runs at few_shot_lr x (u + 1) / 5, then at
+    few_shot_lr; the old agents keep theirs."""
+    seen = _newcomer_rates_per_update(warmup_config(), 6)
+    assert sorted(seen) == [0, 2, 4, 6]
+    assert seen == {u: [pytest.approx(0.02 * min(1, (u + 1) / 5))] for u in seen}
 
 
 def test_few_shot_lr_halves_every_half_life_of_a_newcomers_updates(ray_session):
-    """Update u of a newcomer's phase runs at few_shot_lr x 0.5 ** (u / 4) (no warm-up;
-    2 updates per iteration here: u = 0, 2, 4, ...); the old agents keep theirs."""
-    algo = warmup_config(few_shot_lr_warmup_updates=0,
-                         few_shot_lr_half_life_updates=4).build_algo()
-    try:
-        _train_until_updates(algo, 1)                  # learning has started
-        algo.add_agents("green")
-        start, seen = _updates(algo), {}
-        while _updates(algo) - start <= 8:
-            seen[_updates(algo) - start] = _agent_rates(algo, "green_1")
-            assert _agent_rates(algo, "green_0") == {1e-3}
-            algo.train()
-        assert sorted(seen) == [0, 2, 4, 6, 8]
-        assert {u: sorted(r) for u, r in seen.items()} == \
-            {u: [pytest.approx(0.02 * 0.5 ** (u / 4))] for u in seen}
-    finally:
-        algo.stop()
+    """Update u of a newcomer's phase runs at few_shot_lr x 0.5 ** (u / 4) (no warm-up);
+    the old agents keep theirs."""
+    seen = _newcomer_rates_per_update(warmup_config(few_shot_lr_warmup_updates=0,
+                                                    few_shot_lr_half_life_updates=4), 8)
+    assert sorted(seen) == [0, 2, 4, 6, 8]
+    assert seen == {u: [pytest.approx(0.02 * 0.5 ** (u / 4))] for u in seen}
 
 
 def test_a_restore_mid_warmup_keeps_the_newcomers_place_in_it(ray_session, tmp_path):
