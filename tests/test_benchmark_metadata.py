@@ -42,3 +42,26 @@ def test_a_reproduction_run_records_the_code_it_started_on(tmp_path, monkeypatch
     written = json.loads(out.read_text())
     assert written["git"]["commit"] == "a" * 40
     assert written["git_later"]["commit"] == "b" * 40
+
+
+def test_a_models_parameter_hash_ignores_state_flags_and_sees_every_weight():
+    """A model regenerated after the module state gained a flag has a new file hash; its
+    parameters hash stays that of the same weights, and moves when any weight moves."""
+    import numpy as np
+
+    from benchmarks.lib.models import parameters_sha256
+
+    weights = {"__shared__": {"w": np.arange(6, dtype=np.float32).reshape(2, 3),
+                              "critic_update_count": 10},
+               "green_0": {"policy_embedding": np.ones(4, dtype=np.float32)}}
+    before = parameters_sha256(weights)
+    flagged = {m: {**s, "policy_embedding_hidden": False} for m, s in weights.items()}
+    flagged["__shared__"]["critic_update_count"] = 11
+    assert parameters_sha256(flagged) == before
+    moved = {m: {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in s.items()}
+             for m, s in weights.items()}
+    moved["green_0"]["policy_embedding"][3] = np.nextafter(np.float32(1), np.float32(2))
+    assert parameters_sha256(moved) != before
+    reshaped = {**weights, "__shared__": {**weights["__shared__"],
+                                          "w": weights["__shared__"]["w"].reshape(3, 2)}}
+    assert parameters_sha256(reshaped) != before

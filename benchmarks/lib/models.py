@@ -70,9 +70,28 @@ def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
     return algo
 
 
+def parameters_sha256(weights: dict) -> str:
+    """A hash of a weights dump's arrays only (module, name, dtype, shape, bytes; in sorted
+    order): the file's own hash also covers the module state's flags and counters, so a
+    model regenerated after the state gained a flag (e.g. ``policy_embedding_hidden``)
+    has a new file hash with the same parameters."""
+    import numpy as np
+
+    digest = hashlib.sha256()
+    for module_id in sorted(weights):
+        for name in sorted(weights[module_id]):
+            value = weights[module_id][name]
+            if isinstance(value, np.ndarray):
+                digest.update(f"{module_id}/{name}/{value.dtype}/{value.shape}".encode())
+                digest.update(np.ascontiguousarray(value).tobytes())
+    return digest.hexdigest()
+
+
 def model_file(model: str, seed: int, env: str = "finding_home") -> dict:
     """Which weights file a run started from, by content: the files are regenerated on a
     fresh machine, and one pretrained before modules were built in slot order (see the
     CHANGELOG) differs from its regenerated twin."""
     path = weights_path(seed, algo=model, setting=SETTINGS[env][0])
-    return {"file": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    data = path.read_bytes()
+    return {"file": path.name, "sha256": hashlib.sha256(data).hexdigest(),
+            "parameters_sha256": parameters_sha256(pickle.loads(data))}

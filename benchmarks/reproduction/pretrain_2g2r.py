@@ -27,7 +27,14 @@ import time
 from benchmarks.lib import RESULTS
 from benchmarks.lib.evaluation import model_score
 from benchmarks.lib.metadata import base_metadata
-from benchmarks.lib.models import ALGOS, PRETRAINED, SETTINGS, model_config, weights_path
+from benchmarks.lib.models import (
+    ALGOS,
+    PRETRAINED,
+    SETTINGS,
+    model_config,
+    parameters_sha256,
+    weights_path,
+)
 from benchmarks.lib.workers import init_worker, set_env_defaults
 
 
@@ -60,7 +67,9 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
     # The file's hash: join runs record the hash they started from, so a model regenerated
     # on a fresh machine can be told apart from (or matched to) the one a result used.
     out = {"episodes": done, "train_seconds": round(train_seconds, 1), **final,
-           "weights_sha256": hashlib.sha256(weights).hexdigest(), "curve": curve}
+           "weights_sha256": hashlib.sha256(weights).hexdigest(),
+           "parameters_sha256": parameters_sha256(state["learner"]["rl_module"]),
+           "curve": curve}
     print(f"[pretrain {algo_name} {setting} seed {seed}] {out}", flush=True)
     algo.stop()
     return out
