@@ -96,6 +96,14 @@ VARIANTS = {
                                             "reveal_newcomer_embedding": False}),
     "reveal_unhidden": ("few_shot_fine_tune", {**LR1_FULL2,
                                                "hide_newcomer_embedding": False}),
+    # the newcomers' own policies decay in a long phase (8g8r tuning seed 11, hidden or
+    # not: 1.60 at 400 -> -1.21 at 952 hidden, 1.54 -> -0.85 unhidden, where the old
+    # agents' drift rose to 0.16 with it): the phase lr halved every h of a newcomer's
+    # updates (`few_shot_lr_half_life_updates`; about one update per episode), on
+    # Fine-Tune's pick of the reveal lever (unhidden). Defined before any run of them.
+    **{f"reveal_unhidden_hl{_h}": ("few_shot_fine_tune", {
+        **LR1_FULL2, "hide_newcomer_embedding": False,
+        "few_shot_lr_half_life_updates": _h}) for _h in (100, 300)},
     # the bound where the old agents first moved (lr 1: worst drift 0.083 on seed 10)
     "parallel_bound_lr3e-1": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 3e-1}),
