@@ -621,11 +621,32 @@ def test_a_hidden_newcomer_embedding_stays_hidden_across_a_restore(ray_session, 
         restored.stop()
 
 
-def test_hidden_embeddings_are_the_default_and_a_no_op_without_embeddings(ray_session):
-    """The default hides (issue 30's pick); a model without ID embeddings (the baselines,
-    the no-embedding ablation) has nothing to hide and trains through a join as before."""
-    assert RoMAConfig().hide_newcomer_embedding is True
-    algo = config(new_agent_init="random").training(use_id_embedding=False).build_algo()
+@pytest.mark.parametrize("mode", ["few_shot", "few_shot_fine_tune"])
+def test_each_mode_hides_by_its_own_pick_by_default(ray_session, mode):
+    """None (the default) is each mode's pick by issue 30's sweeps: few_shot hides a
+    learning newcomer's embedding from the others, few_shot_fine_tune does not; a value
+    given is honoured in either mode."""
+    for given in (True, False):
+        assert RoMAConfig().dynamic_agents(adaptation_mode=mode, hide_newcomer_embedding=given
+                                           ).hides_newcomer_embedding is given
+    assert RoMAConfig().hide_newcomer_embedding is None
+    algo = config(new_agent_init="random", adaptation_mode=mode).build_algo()
+    try:
+        train_until_learning(algo)
+        algo.add_agents("green")
+        algo.train()
+        assert algo.dynamic_agents.phase == "few_shot"
+        hidden = local_learner(algo).module["green_1"].policy_embedding_hidden
+        assert bool(hidden) is (mode == "few_shot")
+    finally:
+        algo.stop()
+
+
+def test_hiding_is_a_no_op_without_embeddings(ray_session):
+    """A model without ID embeddings (the baselines, the no-embedding ablation) has nothing
+    to hide and trains through a join as before."""
+    algo = config(new_agent_init="random", hide_newcomer_embedding=True).training(
+        use_id_embedding=False).build_algo()
     try:
         train_until_learning(algo)
         algo.add_agents("green")

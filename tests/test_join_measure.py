@@ -51,31 +51,24 @@ def test_a_crossing_at_the_cap_is_held_for_the_whole_window_past_it(falls):
     assert out["episodes_to_target"] == (None if falls else 52)
 
 
-@pytest.mark.parametrize("hide, mode, embeddings, revealed", [
-    (False, "few_shot_fine_tune", True, True), (True, "few_shot_fine_tune", True, True),
-    (True, "few_shot", True, True), (True, "few_shot_fine_tune", False, True),
-    (True, "few_shot_fine_tune", True, False)])
-def test_a_run_that_hides_the_newcomers_embeddings_is_measured_past_the_reveal(
-        hide, mode, embeddings, revealed):
-    """With ``hide_newcomer_embedding`` and fine-tuning after the phase, the old agents see
-    the trained embeddings only once the phase ends: the run trains on to the phase's end
-    + the hold, and a score that falls after the reveal counts as not reached. Without it,
-    or with "few_shot" (nothing is revealed: the old agents stay frozen and the newcomers
-    go on learning, hidden), or without ID embeddings (the baselines inherit the setting;
-    nothing to hide), or with ``reveal_newcomer_embedding=False`` (hidden for good), the
-    run stops at its crossing + the hold, as every other run."""
+@pytest.mark.parametrize("mode, hide", [("few_shot_fine_tune", False),
+                                        ("few_shot_fine_tune", True), ("few_shot", True)])
+def test_a_fine_tuning_run_is_measured_past_its_phases_end(mode, hide):
+    """With fine-tuning after the phase a run trains on to the phase's end + the hold,
+    hidden embeddings or not (the phase itself can decay, and its end changes what trains
+    and what the old agents see), and a score that falls before then counts as not
+    reached. With "few_shot" the phase is the run: it stops at its crossing + the hold."""
     algo = FakeAlgo()
     algo.config = SimpleNamespace(hide_newcomer_embedding=hide, few_shot_episodes=100,
-                                  adaptation_mode=mode, use_id_embedding=embeddings,
-                                  reveal_newcomer_embedding=revealed)
-    reveal = hide and revealed and embeddings and mode == "few_shot_fine_tune"
-    minimum = reproduce_runs.reveal_episodes(algo, 40)
-    assert minimum == (140 if reveal else 0)
+                                  adaptation_mode=mode)
+    fine_tunes = mode == "few_shot_fine_tune"
+    minimum = reproduce_runs.fine_tune_episodes(algo, 40)
+    assert minimum == (140 if fine_tunes else 0)
     out = reproduce_runs.run_to_target(algo, falling_after(algo, 120), "newcomer_score", 0.5,
                                        200, ARGS, "test", hold_episodes=40,
                                        min_episodes=minimum)
     assert out["crossed_at"] == 52
-    assert out["episodes"] >= (140 if reveal else 92) and out["held"] is (not reveal)
+    assert out["episodes"] >= (140 if fine_tunes else 92) and out["held"] is (not fine_tunes)
 
 
 def test_the_references_stay_put_when_the_old_agents_inputs_change():

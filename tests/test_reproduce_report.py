@@ -141,22 +141,6 @@ def test_fig6_verdict(no_embedding, no_heads, verdict):
     assert report.verdict_fig6(t)[0] == verdict
 
 
-def test_few_shot_fine_tune_reuses_few_shot_only_before_fine_tuning_starts():
-    held_past = {**run(852), "episodes": 1052}                   # its hold ran past 1000
-    e = entry("fig4a_3g3r", "3g3r", {"few_shot": {"0": {**run(752), "episodes": 952},
-                                                  "1": run(1200), "2": run(None),
-                                                  "3": held_past}})
-    shown = ["hide_newcomer_embedding=false"]
-    assert reproduce.same_as_few_shot(e, "3g3r", 0, shown)["same_as"] == "few_shot"
-    assert reproduce.same_as_few_shot(e, "3g3r", 1, shown) is None   # fine-tuning began at 1000
-    assert reproduce.same_as_few_shot(e, "3g3r", 2, shown) is None   # never reached it
-    assert reproduce.same_as_few_shot(e, "3g3r", 3, shown) is None   # fine-tuned in its hold
-    # hidden embeddings (the default): the fine-tuning run reveals them at 1000 and is
-    # measured past it
-    assert reproduce.same_as_few_shot(e, "3g3r", 0) is None
-    assert reproduce.same_as_few_shot(e, "3g3r", 0, ["hide_newcomer_embedding=true"]) is None
-
-
 def table1(stages):
     """{stage: (RoMA's predators vs scratch prey, scratch predators vs RoMA's prey)},
     the same at every size."""

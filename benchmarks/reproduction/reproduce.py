@@ -102,25 +102,6 @@ def same_run_elsewhere(doc, name, size, method, seed) -> dict | None:
     return None
 
 
-def same_as_few_shot(entry, size, seed, join_setting=None) -> dict | None:
-    """Few-Shot + Fine-Tune is Few-Shot until its fine-tuning starts (episode 1000): the
-    same seed, the same settings and the same frozen set until then. Where Few-Shot reached
-    the target and its run (with the hold) ended by 1000 episodes, that run is Few-Shot +
-    Fine-Tune's as well. Not where hidden embeddings are revealed (the defaults): the
-    fine-tuning run reveals them at 1000 and is measured past that
-    (`reproduce_runs.reveal_episodes`)."""
-    from benchmarks.reproduction.reproduce_runs import FINE_TUNE_AFTER, reveals_embeddings
-
-    run = entry["runs"].get(size, {}).get("few_shot", {}).get(str(seed))
-    if reveals_embeddings("few_shot_fine_tune", join_setting):
-        return None
-    if run and run["episodes_to_target"] is not None \
-            and run.get("episodes", run["episodes_to_target"]) <= FINE_TUNE_AFTER:
-        return {**{k: v for k, v in run.items() if k not in ("selectors",)},
-                "same_as": "few_shot"}
-    return None
-
-
 def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
     """A tuned baseline whose pick is the paper's own transfer (a 1000-episode phase at the
     default lr) is the paper-faithful run: the same model, seed and settings. Whichever of
@@ -273,9 +254,8 @@ class Driver:
         entry = self.doc["experiments"][name]
         with self.lock:
             runs = entry["runs"].setdefault(size, {}).setdefault(method, {})
-            same = same_as_few_shot(entry, size, seed, self.args.join_setting) \
-                if method == "few_shot_fine_tune" else None
-            if same is None and EXPERIMENTS[name]["kind"] == "join":
+            same = None
+            if EXPERIMENTS[name]["kind"] == "join":
                 same = same_run_elsewhere(self.doc, name, size, method, seed) or \
                     same_transfer_run(entry, size, method, seed, self.args.join_setting)
         if same:

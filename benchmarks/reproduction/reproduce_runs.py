@@ -114,19 +114,6 @@ def join_settings(method: str, items) -> dict:
     return {**parsed.get("*", {}), **parsed.get(method, {})}
 
 
-def reveals_embeddings(method: str, items) -> bool:
-    """Whether ``method``'s runs hide the newcomers' embeddings in the phase and reveal
-    them at its end (``hide_newcomer_embedding`` and ``reveal_newcomer_embedding``): its
-    join settings, else RoMA's defaults."""
-    from rllib_roma import RoMAConfig
-
-    if method == "scratch" or not JOIN_METHODS[method][0].startswith("RoMA"):
-        return False
-    settings, defaults = {**JOIN_METHODS[method][1], **join_settings(method, items)}, RoMAConfig()
-    return all(bool(settings.get(k, getattr(defaults, k)))
-               for k in ("hide_newcomer_embedding", "reveal_newcomer_embedding"))
-
-
 # ---------------------------------------------------------------------------- building
 def scratch(size: str, seed: int, num_envs: int, cap: int):
     """A fresh RoMA model at ``size`` with RoMAConfig's defaults, as a user would train
@@ -256,18 +243,15 @@ def references_at_join(algo, size: str, newcomers, old_weights: dict, args) -> d
                 module[m].load_state_dict(state)
 
 
-def reveal_episodes(algo, hold_episodes: int) -> int:
-    """Episodes a join run trains at least: with ``hide_newcomer_embedding`` and
-    ``adaptation_mode="few_shot_fine_tune"`` the old agents see the newcomers' trained
-    embeddings only once the phase ends, so the run goes on to the phase's end and
-    ``hold_episodes`` past it (the measure and the hold then cover what the reveal does
-    to them); 0 otherwise (``reveal_newcomer_embedding=False`` reveals nothing; with
-    "few_shot" the newcomers learn on after the budget, the
-    old agents stay frozen, and nothing is ever revealed; without ID embeddings, e.g. the
-    baselines, which inherit the setting, there is nothing to hide)."""
+def fine_tune_episodes(algo, hold_episodes: int) -> int:
+    """Episodes a join run trains at least: with ``adaptation_mode="few_shot_fine_tune"``,
+    to the phase's end and ``hold_episodes`` past it, wherever it crossed, so the measure
+    and the hold cover the method's whole schedule: the phase (8g8r tuning seed 11's
+    newcomers reached at 100 and decayed to −1.21 by 952, `fine_tune_reveal.json`) and
+    what its end does (everything trains; hidden embeddings are revealed). 0 with
+    "few_shot": its phase is the run."""
     cfg = algo.config
-    if not (cfg.hide_newcomer_embedding and cfg.reveal_newcomer_embedding
-            and cfg.use_id_embedding and cfg.adaptation_mode == "few_shot_fine_tune"):
+    if cfg.adaptation_mode != "few_shot_fine_tune":
         return 0
     return cfg.few_shot_episodes + hold_episodes
 
@@ -310,7 +294,7 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
                                                     old_weights, args)
     newcomers = loop["newcomers"]
     # --min-episodes (join_probes' diagnostics): train on past a phase's end regardless
-    min_episodes = max(reveal_episodes(algo, args.hold_episodes),
+    min_episodes = max(0 if model is None else fine_tune_episodes(algo, args.hold_episodes),
                        getattr(args, "min_episodes", 0) or 0)
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),

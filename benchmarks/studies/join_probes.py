@@ -80,7 +80,7 @@ VARIANTS = {
     # 100-episode search's 152 floor; 0.148 there). A Few-Shot run never reveals it (the
     # old agents stay frozen, the newcomers learn on, hidden), so its window is every
     # run's; with fine-tuning it would train on past the reveal
-    # (`reproduce_runs.reveal_episodes`).
+    # (`reproduce_runs.fine_tune_episodes`).
     "parallel_lr1_full2_hidden": ("few_shot", {**HIDDEN, "few_shot_lr": 1.0,
                                                "few_shot_lr_full_up_to": 2}),
     "parallel_lr1_full2_search50_hidden": ("few_shot", {

@@ -221,7 +221,7 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_lr_half_life_updates: int = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
-        hide_newcomer_embedding: bool = NotProvided,
+        hide_newcomer_embedding: bool | None = NotProvided,
         reveal_newcomer_embedding: bool = NotProvided,
         remove_module_after_episodes: int | None = NotProvided,
         agent_schedule: list | None = NotProvided,
@@ -343,6 +343,14 @@ class RoMAConfig(AlgorithmConfig):
         if self.sample_while_learning is None:
             return self.num_env_runners >= 1
         return self.sample_while_learning
+
+    @property
+    def hides_newcomer_embedding(self) -> bool:
+        """Whether a few-shot phase hides its learners' trained policy embeddings from the
+        others (``hide_newcomer_embedding``, resolved: None is each mode's own pick)."""
+        if self.hide_newcomer_embedding is None:
+            return self.adaptation_mode == "few_shot"
+        return self.hide_newcomer_embedding
 
     def get_rollout_fragment_length(self, worker_index: int = 0) -> int:
         """"auto": each `sample()` of every env runner together gives env_steps_per_cycle."""

@@ -256,7 +256,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         the phase ends, show their own; with ``reveal_newcomer_embedding=False`` one that
         is hidden stays hidden for good. A no-op without the setting (nothing hidden).
         Returns whether what any agent shows changed (the runners must get it now)."""
-        hide = set(learning or ()) if self.config.hide_newcomer_embedding else set()
+        hide = set(learning or ()) if self.config.hides_newcomer_embedding else set()
         changed = False
         for module_id in self.module.keys():
             m = self.module[module_id].unwrapped()
