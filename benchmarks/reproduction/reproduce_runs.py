@@ -293,7 +293,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             loop["references"] = references_at_join(algo, size, loop["newcomers"],
                                                     old_weights, args)
     newcomers = loop["newcomers"]
-    # --min-episodes (join_probes' diagnostics): train on past a phase's end regardless
+    # --min-episodes (join_probes' diagnostics): train on past a phase's end regardless;
+    # scratch has no join, so no phase (its config's mode is only the default)
     min_episodes = max(0 if model is None else fine_tune_episodes(algo, args.hold_episodes),
                        getattr(args, "min_episodes", 0) or 0)
     try:
