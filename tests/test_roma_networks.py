@@ -131,3 +131,21 @@ def test_bfloat16_token_encoders_stay_close_to_float32():
     assert l16.dtype == torch.float32 and not torch.equal(l16, l32)     # really bf16 inside
     torch.testing.assert_close(l16, l32, atol=0.05, rtol=0.05)
     torch.testing.assert_close(all_q(m16, b), all_q(m32, b), atol=0.05, rtol=0.05)
+
+
+def test_per_agent_heads_run_each_row_through_its_own_head_only():
+    """`CandidateBlocks.apply_own` (MATD3Attention's per-agent heads): the values of every
+    head on every row, kept at the row's own head, and no gradient to any other head."""
+    from rllib_roma.algorithms.roma.torch.roma_networks import CandidateBlocks
+
+    torch.manual_seed(0)
+    heads = CandidateBlocks(5, 6, 8, 3)
+    weights = (heads.w1, heads.b1, heads.w2, heads.b2)
+    z = torch.randn(40, 6)
+    own = torch.randint(0, 4, (40,))                         # head 4: no row
+    out = CandidateBlocks.apply_own(weights, z, own)
+    expected = CandidateBlocks.apply_weights(weights, z)[torch.arange(40), own]
+    torch.testing.assert_close(out, expected)
+    out[own == 2].sum().backward()
+    assert heads.w1.grad[2].abs().sum() > 0
+    assert all(heads.w1.grad[k].abs().sum() == 0 for k in (0, 1, 3, 4))

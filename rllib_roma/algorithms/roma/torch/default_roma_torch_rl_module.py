@@ -367,9 +367,8 @@ class RoMAMultiRLModule(MultiRLModule):
                         features=_observer_features(tab["features"], self_slot))
         if self.cfg["ensemble_heads"]:
             return net.blocks(z), F.softmax(tab["selector"][self_slot], dim=-1)
-        all_heads = CandidateBlocks.apply_weights(tab["heads"], z)         # (N, M, A)
-        own = all_heads[torch.arange(len(z)), tab["head_rows"][self_slot]].unsqueeze(1)
-        return own, None
+        own = CandidateBlocks.apply_own(tab["heads"], z, tab["head_rows"][self_slot])
+        return own.unsqueeze(1), None                                       # (N, 1, A)
 
     # ------------------------------------------------------------------ critics
     def critic_inputs(self, tokens, mask, token_slot, agent_slot, valid, actions_onehot,
@@ -424,9 +423,8 @@ class RoMAMultiRLModule(MultiRLModule):
         if self.cfg["ensemble_heads"]:
             weights = F.softmax(_lookup(tab["selector"], agent_slot), dim=-1)
             return mix_values(critic.blocks(z), weights.reshape(B * A, -1)).reshape(B, A)
-        q = CandidateBlocks.apply_weights(tab["heads"][twin], z)           # (B*A, M, 1)
         rows = tab["head_rows"][agent_slot.clamp_min(0)].reshape(-1)
-        return q[torch.arange(B * A), rows, 0].reshape(B, A)
+        return CandidateBlocks.apply_own(tab["heads"][twin], z, rows).reshape(B, A)
 
     # ------------------------------------------------------------------ acting
     def _act(self, batch, explore: bool, t: int | None):

@@ -220,6 +220,18 @@ class CandidateBlocks(nn.Module):
         h = F.relu(torch.einsum("ni,kih->nkh", z, w1) + b1)
         return torch.einsum("nkh,kho->nko", h, w2) + b2
 
+    @staticmethod
+    def apply_own(weights, z, block_of_row):
+        """Row n through block ``block_of_row[n]`` alone: (N, in), (N,) → (N, out). The
+        per-agent heads (ensemble off): `apply_weights` on every head would cost M times
+        the work for M agents, every row but its own head's thrown away (measured at 8g8r:
+        0.80 s against 0.065 s a critic-head pass, forward and backward; the same values,
+        rounded differently: ≤ 2.4e-7)."""
+        w1, b1, w2, b2 = weights
+        blocks = {k: (lambda z, k=k: F.relu(z @ w1[k] + b1[k]) @ w2[k] + b2[k])
+                  for k in range(len(w1))}
+        return per_slot(blocks, block_of_row, {"z": z})
+
 
 def mix_policy(block_logits, block_weights):
     """log Σ_k β^k softmax(l^k): the mixture of the K candidate policies, as logits.
