@@ -205,10 +205,12 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "move every coordinate by about the lr"),
     S("few_shot_lr_half_life_updates", 0, int_at_least(0), "a learning agent's phase lr "
       "halves every this-many of its learner updates in the phase (update u at lr x "
-      "0.5 ** (u / this), after any warm-up's ramp; 0: no decay). Off by default: at lr 1 "
-      "(1/6 each) the 12 newcomers of tuning seed 11 at 8g8r reached the target at 100, "
-      "rose to 1.60 at 400 and decayed to -1.21 by 952 with the old agents unmoved "
-      "(benchmarks/results/fine_tune_reveal.json); a sweep decides"),
+      "0.5 ** (u / this), after any warm-up's ramp; 0: no decay). Off by issue 30's "
+      "rule on the tuning seeds (benchmarks/results/fine_tune_reveal.json, Few-Shot + "
+      "Fine-Tune to 1200): 100 removes the decay of a long phase at 8g8r (seed 11: 1.32 "
+      "at 1000 against -0.72 without, the old agents' worst drift 0.036 against 0.160) "
+      "but reaches 3g3r seed 11 one evaluation later (200 against 152): worst-size "
+      "median 176 against 152; 300 did not hold on 3g3r seed 11"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),
