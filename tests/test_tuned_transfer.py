@@ -219,3 +219,14 @@ def test_the_tuned_settings_are_the_8g8r_finalists_as_they_ran(tmp_path):
     assert pick["variant"] == "matd3_attention_phase250_lr1e-2"
     assert pick["settings"] == {"few_shot_episodes": 250, "few_shot_lr": 1e-2,
                                 "few_shot_lr_full_up_to": None}
+
+
+def test_a_sweep_row_records_the_code_its_worker_loaded_not_the_checkout_at_its_end():
+    from benchmarks.studies.join_probes import summarize
+
+    loaded = {"path": "/checkout", "commit": "a" * 40, "dirty": False}
+    run = {"curve": [{"old_agents_drift": 0.1}], "events": [], "episodes_to_target": 100,
+           "crossed_at": 100, "held": True, "capped": False, "cap": 1500, "episodes": 300,
+           "target": 0.6, "wall_seconds": 1.0, "code": loaded,
+           "final": {"newcomer_score": 0.9, "team_score": 1.1, "old_agents_drift": 0.0}}
+    assert summarize(run)["code"] == loaded

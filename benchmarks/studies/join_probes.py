@@ -191,9 +191,10 @@ def summarize(run: dict) -> dict:
                 "final_old_agents_drift": run["final"].get("old_agents_drift"),
                 "max_old_agents_drift": max(drifts) if drifts else None,
                 # What the run started from and ran on: the weights file's hash (models are
-                # regenerated on fresh machines) and the code's commit.
+                # regenerated on fresh machines) and the commit its worker loaded (the
+                # checkout may move while it runs; `worker`).
                 "pretrained_model": run.get("pretrained_model"),
-                "code": base_metadata()["rllib_roma_under_test"],
+                "code": run["code"],
                 "search": None})
     # a run stopped and continued: where, and the code of each stretch (`run_to_target`)
     out.update({k: run[k] for k in ("resumed_at_episodes", "code_per_stretch") if k in run})
@@ -427,6 +428,7 @@ def worker(args) -> None:
     from benchmarks.reproduction.reproduce_runs import join_run, old_agent_level
 
     init_worker()
+    code = base_metadata()["rllib_roma_under_test"]   # the code this process loaded
     kind, _, variant = args.worker.partition(":")
     if kind == "level":
         out = old_agent_level(args.worker_seed, args)
@@ -436,6 +438,7 @@ def worker(args) -> None:
                              for k, v in settings.items()]
         out = join_run(method, args.worker_size, args.worker_seed, args.target, args.cap,
                        args)
+    out["code"] = code
     Path(args.out).write_text(json.dumps(out, default=str))
 
 
