@@ -230,3 +230,32 @@ def test_a_sweep_row_records_the_code_its_worker_loaded_not_the_checkout_at_its_
            "target": 0.6, "wall_seconds": 1.0, "code": loaded,
            "final": {"newcomer_score": 0.9, "team_score": 1.1, "old_agents_drift": 0.0}}
     assert summarize(run)["code"] == loaded
+
+
+def test_a_tuned_run_that_is_the_paper_faithful_run_waits_for_it(tmp_path, monkeypatch):
+    """With --parallel 2 the two twins started together and ran the same run twice; the
+    tuned one now starts after, and is the paper-faithful run."""
+    from types import SimpleNamespace
+
+    from benchmarks.reproduction import reproduce
+    from benchmarks.reproduction import tuned_transfer as tt
+
+    monkeypatch.setattr(tt, "SWEEP_FILE", sweep_file(       # MATD3's pick: the paper's
+        tmp_path, lambda v, s: 1200 if v in ("matd3_attention_phase1000",
+                                             "maac_phase250") else None))
+    few_shot = {"episodes_to_target": 152, "cap": 3000}
+    doc = {"targets": {"0": {"join_target": 0.6}},
+           "experiments": {"fig4a_3g3r": {"name": "fig4a_3g3r", "runs": {
+               "3g3r": {"few_shot": {"0": few_shot}, "few_shot_fine_tune": {"0": few_shot}}}}}}
+    path = tmp_path / "reproduction.json"
+    path.write_text(json.dumps(doc))
+    args = SimpleNamespace(
+        seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+        hold_episodes=200, join_setting=None, leave_min_episodes=500, checkpoint_minutes=30,
+        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=2, methods=None)
+    waves = []
+    monkeypatch.setattr(reproduce.Driver, "pool_map",
+                        lambda self, fn, jobs: waves.append(sorted(j[2] for j in jobs)))
+    reproduce.Driver(args, path).experiments(["fig4a_3g3r"])
+    assert [w for w in waves if w] == [["maac", "maac_tuned", "matd3_attention", "scratch"],
+                                       ["matd3_attention_tuned"]]

@@ -40,6 +40,7 @@ from benchmarks.lib.metadata import base_metadata, git_info
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 from benchmarks.reproduction.reproduce_report import finish, markdown
 from benchmarks.reproduction.run_checkpoint import INFLIGHT, STOPPED_RC, run_key
+from benchmarks.reproduction.tuned_transfer import TUNED
 
 OUT = RESULTS / "reproduction.json"
 DOCS_BLOCK = "reproduction"           # the marker name of the tables in docs/reproduction.md
@@ -102,12 +103,12 @@ def same_run_elsewhere(doc, name, size, method, seed) -> dict | None:
     return None
 
 
-def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
-    """A tuned baseline whose pick is the paper's own transfer (a 1000-episode phase at the
-    default lr) is the paper-faithful run: the same model, seed and settings. Whichever of
-    the two ran first is the other's too, not run twice."""
+def transfer_twin(method: str, join_setting) -> str | None:
+    """A tuned baseline's paper-faithful method (and the reverse) where the sweep picked
+    the paper's own transfer (a 1000-episode phase at the default lr): the same model,
+    seed and settings, so the same run. None for any other method or pick."""
     from benchmarks.reproduction.reproduce_runs import JOIN_METHODS, join_settings
-    from benchmarks.reproduction.tuned_transfer import TUNED, tuned_transfer
+    from benchmarks.reproduction.tuned_transfer import tuned_transfer
 
     other = {**TUNED, **{v: k for k, v in TUNED.items()}}.get(method)
     if other is None:
@@ -117,9 +118,16 @@ def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
     def settings(m, extra):
         return {**JOIN_METHODS[m][1], **extra, **join_settings(m, join_setting)}
 
-    run = entry["runs"].get(size, {}).get(other, {}).get(str(seed))
-    if run is None or run.get("same_as") \
-            or settings(tuned, tuned_transfer(tuned)["settings"]) != settings(TUNED[tuned], {}):
+    same = settings(tuned, tuned_transfer(tuned)["settings"]) == settings(TUNED[tuned], {})
+    return other if same else None
+
+
+def same_transfer_run(entry, size, method, seed, join_setting) -> dict | None:
+    """The `transfer_twin`'s run, where it is in: whichever of the two ran first is the
+    other's too, not run twice."""
+    other = transfer_twin(method, join_setting)
+    run = None if other is None else entry["runs"].get(size, {}).get(other, {}).get(str(seed))
+    if run is None or run.get("same_as"):
         return None
     return {**run, "same_as": other}
 
@@ -315,8 +323,12 @@ class Driver:
         for stage in ("roma", "others"):
             jobs = [j for n in names for j in self.jobs(n, stage)]
             jobs.sort(key=lambda job: job[4] or 0)          # stable: Table I's keep order
-            self.pool_map(self.one, [j for j in jobs if j[2] != "few_shot_fine_tune"])
-            self.pool_map(self.one, [j for j in jobs if j[2] == "few_shot_fine_tune"])
+            # A tuned baseline whose twin is its paper-faithful run waits for it (run in
+            # parallel, the two would run the same run twice).
+            later = [j for j in jobs if j[2] == "few_shot_fine_tune" or (
+                j[2] in TUNED and transfer_twin(j[2], self.args.join_setting))]
+            self.pool_map(self.one, [j for j in jobs if j not in later])
+            self.pool_map(self.one, later)
             self.save()
         self.pool_map(self.one, [j for n in names for j in self.cross_jobs(n)])
         self.save()
