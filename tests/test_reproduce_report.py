@@ -405,6 +405,12 @@ def test_issue30_join_targets_each_can_fail():
     # the baselines capped at 2000 where Few-Shot reached: ≥ 20x, a lower bound, met
     bound = report.join_targets(table(base_capped=True))
     assert bound["ratio_to_maac_tuned"]["met"]
+    # a tuned baseline with no runs at this size is a target not met, not one skipped
+    t = table()
+    del t["methods"]["maac_tuned"]
+    missing = report.join_targets(t)
+    assert missing["ratio_to_maac_tuned"] == {"met": False, "value": None, "text": "not run"}
+    assert not missing["all_met"]
 
 
 def test_another_results_file_keeps_its_plots_apart_from_the_reproductions(tmp_path):

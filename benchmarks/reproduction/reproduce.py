@@ -61,7 +61,10 @@ EXPERIMENTS = {
                               "maac", "scratch"]},
     "fig4b": {"kind": "leave", "sizes": ["2g1r"], "roma": ["roma"], "others": ["scratch"]},
     "fig5": {"kind": "join", "sizes": ["5g5r", "6g6r", "7g7r", "8g8r"],
-             "roma": ["few_shot"], "others": ["matd3_attention_tuned", "matd3_attention"]},
+             "roma": ["few_shot"],
+             # the paper's Fig. 5 has MATD3 + Attention only; MAAC's tuned transfer runs too,
+             # since issue 30's targets compare Few-Shot with each tuned baseline at every size
+             "others": ["matd3_attention_tuned", "matd3_attention", "maac_tuned"]},
     "fig6": {"kind": "join", "sizes": ["3g3r", "4g4r"], "roma": ["few_shot"],
              "others": ["no_embedding", "no_ensemble_heads"]},
     # Table I: Predator-Prey 3v1 -> +1, +2, +3 predators; "ours" and "scratch" train side by

@@ -260,7 +260,8 @@ def join_targets(t: dict) -> dict:
             "value": max((d for d in drifts.values() if d is not None), default=None)},
     }
     for base in ("matd3_attention_tuned", "maac_tuned"):
-        if base not in t["methods"]:
+        if base not in t["methods"]:            # a baseline not run is not a target met
+            out[f"ratio_to_{base}"] = {"met": False, "value": None, "text": "not run"}
             continue
         r = t["ratios"].get(f"{base}/few_shot")
         out[f"ratio_to_{base}"] = {
