@@ -417,3 +417,22 @@ def test_another_results_file_keeps_its_plots_apart_from_the_reproductions(tmp_p
     assert report.plots_dir(tmp_path / "reproduction.json") == tmp_path
     assert report.plots_dir(tmp_path / "reproduction_rerun.json") == \
         tmp_path / "reproduction_rerun"
+
+
+def test_the_markdown_gives_per_seed_ratios_and_each_issue30_target_met_or_not():
+    def curve(drift):
+        return [{"newcomer_returns": {"random": -100.0}},
+                {"newcomer_returns": {"random": -100.0 * (1 + drift)}}]
+    fs = {str(s): {**run(e), "curve": curve(0.02)} for s, e in enumerate((200, 100, 100))}
+    base = {"0": run(400, cap=2000), "1": run(None, cap=2000), "2": run(2000, cap=2000)}
+    table = join_table("8g8r", {"few_shot": fs, "matd3_attention_tuned": base})
+    entry = {"name": "fig5", "spec": {"kind": "join", "roma": ["few_shot"]},
+             "results": table, "join_targets": {"8g8r": report.join_targets(table["8g8r"])}}
+    md = report.markdown({"experiments": {"fig5": entry}})
+    assert "| 2.0 / ≥ 20.0 / 20.0 | — / — / — |" in md   # base capped on seed 1; no curve
+    assert "| — | 0.02 / 0.02 / 0.02 |" in md                          # Few-Shot's own row
+    line = next(ln for ln in md.splitlines() if ln.startswith("Issue 30's targets at 8g8r"))
+    assert "median 100 episodes (≤ 150 met; ≤ 100 met)" in line
+    assert "MATD3 + Attention (tuned transfer) / Few-Shot ≥ 20.0x (≥ 5× met)" in line
+    assert "MAAC (tuned transfer) / Few-Shot not run (≥ 5× **not met**)" in line
+    assert not line.endswith("All met.")

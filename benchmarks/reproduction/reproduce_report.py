@@ -650,6 +650,42 @@ def _eps(row, s) -> str:
     return ("≥ " if row["capped"][s] else "") + f"{e:.0f}"
 
 
+def _per_seed_ratio(r, seeds) -> str:
+    """Per-seed ratios, "≥" a lower bound (a cap), "≤" an upper bound, "n/a" both capped."""
+    if not r:
+        return "—"
+
+    def one(v):
+        if v["ratio"] is None:
+            return "n/a"
+        return (("≤ " if v.get("upper_bound") else "≥ " if v.get("lower_bound") else "")
+                + f"{v['ratio']:.1f}")
+    return " / ".join(one(r["per_seed"][s]) for s in seeds if s in r["per_seed"])
+
+
+def _per_seed_drift(row, seeds) -> str:
+    d = row.get("old_agents_drift", {})
+    return " / ".join("—" if d.get(s) is None else f"{d[s]:.2f}" for s in seeds if s in d)
+
+
+def targets_line(size: str, t: dict) -> str:
+    """Issue 30's targets at one size (`join_targets`), each met or not, in one line."""
+    def mark(ok):
+        return "met" if ok else "**not met**"
+    med = t["median_episodes"]
+    parts = [f"reached and held on {t['reached_on_every_seed']['value']} seeds "
+             f"({mark(t['reached_on_every_seed']['met'])})",
+             f"median {'≥ ' if med['lower_bound'] else ''}{med['value']:.0f} episodes "
+             f"(≤ 150 {mark(med['met'])}; ≤ 100 {mark(med['moonshot_met'])})",
+             "worst old-agent drift " + ("—" if t["old_agents_drift"]["value"] is None else
+                                         f"{t['old_agents_drift']['value']:.3f}")
+             + f" (≤ 0.10 {mark(t['old_agents_drift']['met'])})"]
+    parts += [f"{LABELS[k.removeprefix('ratio_to_')]} / Few-Shot {v['text']} "
+              f"(≥ 5× {mark(v['met'])})" for k, v in t.items() if k.startswith("ratio_to_")]
+    return (f"Issue 30's targets at {size}: " + "; ".join(parts)
+            + (". All met." if t["all_met"] else "."))
+
+
 def markdown(doc: dict) -> str:
     """The verdict table and one table per experiment, for docs/reproduction.md."""
     lines = ["| experiment | status | verdict | why | run time (sum of its runs) |",
@@ -670,8 +706,9 @@ def markdown(doc: dict) -> str:
                           f"{' / '.join(seeds)}; ≥: capped, a lower bound)", "",
                           "| method | episodes to target | median | training s to target "
                           "(median) | final score (median) | final team score (median) | "
-                          "ratio to " + entry["spec"]["roma"][0] + " (median) |",
-                          "|---|---|---|---|---|---|---|"]
+                          "ratio to " + entry["spec"]["roma"][0] + " (median) | ratio per "
+                          "seed | old agents' worst drift per seed |",
+                          "|---|---|---|---|---|---|---|---|---|"]
                 for m, row in t["methods"].items():
                     r = t["ratios"].get(f"{m}/{entry['spec']['roma'][0]}")
                     lines.append(
@@ -681,7 +718,10 @@ def markdown(doc: dict) -> str:
                         f"{row['episodes_to_target_median']['median']:.0f} | "
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
-                        f"{_fmt_ratio(r) if r else '—'} |")
+                        f"{_fmt_ratio(r) if r else '—'} | {_per_seed_ratio(r, seeds)} | "
+                        f"{_per_seed_drift(row, seeds)} |")
+                if size in entry.get("join_targets", {}):
+                    lines += ["", targets_line(size, entry["join_targets"][size])]
                 for note in (drift_note(t["methods"]), not_held_note(t["methods"]),
                              stopped_note(entry, size)):
                     if note:
