@@ -436,3 +436,20 @@ def test_the_markdown_gives_per_seed_ratios_and_each_issue30_target_met_or_not()
     assert "MATD3 + Attention (tuned transfer) / Few-Shot ≥ 20.0x (≥ 5× met)" in line
     assert "MAAC (tuned transfer) / Few-Shot not run (≥ 5× **not met**)" in line
     assert not line.endswith("All met.")
+
+
+def test_old_agents_drift_is_the_recorded_one_against_the_references_fixed_before_the_join():
+    """A transfer that re-initialises the encoders at the join falls at its first point:
+    the recorded drift (against the old agents before the join) shows it, and a run
+    without old agents has none."""
+    def point(random, drift):
+        return {"newcomer_returns": {"random": random}, "old_agents_drift": drift}
+    transfer = {"curve": [point(-250.0, 1.6), point(-110.0, 0.15), point(-96.0, 0.01)],
+                "final": {"old_agents_drift": 0.02}}
+    assert report.old_agents_drift(transfer) == pytest.approx(1.6)
+    scratch = {"curve": [{"newcomer_returns": {"random": -270.0}},
+                         {"newcomer_returns": {"random": -400.0}}], "references": None}
+    assert report.old_agents_drift(scratch) is None
+    legacy = {"curve": [{"newcomer_returns": {"random": -100.0}},     # before fixed references
+                        {"newcomer_returns": {"random": -141.0}}]}
+    assert report.old_agents_drift(legacy) == pytest.approx(0.41)

@@ -76,9 +76,22 @@ def old_agents_drift(run) -> float | None:
     curve; None without such a reference. With the old agents' weights bitwise frozen the
     reference can move only through their inputs: each newcomer's ID embedding sits on its
     token in every old agent's observation. So a fall says the newcomers' training changed
-    how the frozen old agents act."""
-    ref = [p["newcomer_returns"]["random"] for p in run.get("curve", [])
-           if "newcomer_returns" in p]
+    how the frozen old agents act.
+
+    A run that fixed its references before the join records its drift at every point
+    (``old_agents_drift``, against the old agents as they were before it): that is what
+    counts. A baseline's transfer re-initialises every agent's encoders at the join, so its
+    first point already shows the fall; measured from that point it would look like none.
+    Only runs from before fixed references (no such field) are measured from their first
+    point. A run from scratch has no old agents, so no references (None) and no drift."""
+    curve = run.get("curve", [])
+    if "references" in run and run["references"] is None:
+        return None
+    if any("old_agents_drift" in p for p in curve):
+        recorded = [p["old_agents_drift"] for p in curve + [run.get("final", {})]
+                    if p.get("old_agents_drift") is not None]
+        return max(0.0, max(recorded)) if recorded else None
+    ref = [p["newcomer_returns"]["random"] for p in curve if "newcomer_returns" in p]
     if len(ref) < 2 or ref[0] == 0:
         return None
     return max(0.0, max(drift_since_join(ref[0], r) for r in ref))
