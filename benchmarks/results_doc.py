@@ -21,6 +21,7 @@ import numpy as np
 
 from benchmarks.lib import REPO, RESULTS
 from benchmarks.lib.markdown import has_block, num, replace_block, table
+from benchmarks.reproduction.current import SOURCES, current
 from benchmarks.reproduction.paper_summary import paper_summary
 from benchmarks.reproduction.reproduce import DOCS_BLOCK
 from benchmarks.reproduction.reproduce_report import markdown
@@ -186,8 +187,8 @@ def few_shot() -> str:
                   "500 ep.", f"{budget} ep.", "target", "old agents at the new size, end"], rows)
 
 
-def _paper_summary() -> str:
-    return paper_summary(load("reproduction.json"))
+def _reproduction() -> dict:
+    return current({name: load(name) for name in SOURCES})
 
 
 #: file -> {block name: renderer}
@@ -202,8 +203,8 @@ BLOCKS = {
         "throughput": throughput,
         "few-shot": few_shot,
     },
-    REPRODUCTION_MD: {DOCS_BLOCK: lambda: markdown(load("reproduction.json"))},
-    README: {"paper-summary": _paper_summary},
+    REPRODUCTION_MD: {DOCS_BLOCK: lambda: markdown(_reproduction())},
+    README: {"paper-summary": lambda: paper_summary(_reproduction())},
 }
 
 

@@ -1,6 +1,7 @@
-"""The README's one-table summary of the paper's results, from `reproduction.json`: one row
-per experiment, the paper's claim in a few words (fixed text), our medians and ratios, and
-the verdict `reproduce_report` gave."""
+"""The README's one-table summary of the paper's results, from the reproduction as it stands
+(`current.current`: each experiment from the newest file where it is complete): one row per
+experiment, the paper's claim in a few words (fixed text), our medians and ratios, the
+verdict `reproduce_report` gave and the file it came from."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ CLAIMS = {
                "scratch prey 10.11 / 8.89 / 2.35 touches at 10k, scratch's vs RoMA's prey "
                "0.05 / 0.05 / 0.31; the gap closes by 100k"),
 }
-LABELS = {"few_shot": "Few-Shot", "matd3_attention": "MATD3 + Attention", "maac": "MAAC",
-          "scratch": "from scratch"}
+LABELS = {"few_shot": "Few-Shot", "matd3_attention": "MATD3 + Attention",
+          "matd3_attention_tuned": "MATD3 + Attention tuned", "maac": "MAAC",
+          "maac_tuned": "MAAC tuned", "scratch": "from scratch"}
 
 
 def ratio(r: dict | None) -> str:
@@ -40,8 +42,13 @@ def episodes(row: dict) -> str:
 
 def _join(t: dict, first: bool) -> str:
     parts = []
-    for m in ("few_shot", "matd3_attention", "maac", "scratch"):
-        row = t["methods"][m]
+    for m in LABELS:
+        row = t["methods"].get(m)
+        if row is None:  # v0.4's file has no tuned baselines
+            continue
+        if row["same_as"]:  # a tuned pick that is the paper-faithful setting: its runs
+            parts.append(f"{LABELS[m]} = {LABELS[row['same_as'][0]]}")
+            continue
         r = t["ratios"].get(f"{m}/few_shot")
         parts.append(f"{LABELS[m]} {episodes(row)}" + (f" ({ratio(r)})" if r else ""))
     return ("episodes to target: " if first else "") + ", ".join(parts)
@@ -117,5 +124,6 @@ def paper_summary(doc: dict) -> str:
         verdict = (entry.get("verdict") or "—").replace("_", " ")
         if entry.get("status") != "complete":
             verdict += f" ({entry.get('status')})"
-        rows.append([label, claim, ours(name, entry), verdict])
-    return table(["experiment", "the paper's claim", "ours", "verdict"], rows)
+        rows.append([label, claim, ours(name, entry), verdict,
+                     f"`{entry['source']}`" if "source" in entry else "—"])
+    return table(["experiment", "the paper's claim", "ours", "verdict", "from"], rows)

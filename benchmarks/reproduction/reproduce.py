@@ -34,7 +34,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from benchmarks.lib import RESULTS
+from benchmarks.lib import REPO, RESULTS
 from benchmarks.lib.markdown import has_block, replace_block
 from benchmarks.lib.metadata import base_metadata, git_info
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
@@ -351,6 +351,10 @@ class Driver:
 def write_docs(path: Path, tables: str) -> None:
     """The tables between the file's ``reproduction`` markers (`benchmarks.results_doc`
     checks that they stay what the JSON gives)."""
+    if path.resolve() == (REPO / "docs" / "reproduction.md").resolve():
+        raise SystemExit(f"{path} shows every results file at once (each experiment from "
+                         "the newest file where it is complete, `current.py`); regenerate "
+                         "it with `python -m benchmarks.results_doc`, not --docs")
     text = path.read_text()
     if not has_block(text, DOCS_BLOCK):
         raise SystemExit(f"{path} has no <!-- generated: {DOCS_BLOCK} --> ... <!-- /generated: "
@@ -407,8 +411,10 @@ def main(argv=None):
     p.add_argument("--markdown", action="store_true",
                    help="with --summarize-only: also print the tables as markdown")
     p.add_argument("--docs", metavar="FILE.md",
-                   help="with --summarize-only: put the markdown tables into FILE.md, "
-                        "between its <!-- generated: reproduction --> markers")
+                   help="with --summarize-only: put this file's markdown tables into "
+                        "FILE.md, between its <!-- generated: reproduction --> markers "
+                        "(not docs/reproduction.md: `python -m benchmarks.results_doc` "
+                        "writes that one from every results file)")
     add_worker_args(p)
     p.add_argument("--target", type=float, help=argparse.SUPPRESS)
     p.add_argument("--cap", type=int, help=argparse.SUPPRESS)

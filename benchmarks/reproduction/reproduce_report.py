@@ -701,12 +701,15 @@ def targets_line(size: str, t: dict) -> str:
 
 def markdown(doc: dict) -> str:
     """The verdict table and one table per experiment, for docs/reproduction.md."""
-    lines = ["| experiment | status | verdict | why | run time (sum of its runs) |",
-             "|---|---|---|---|---|"]
+    # a doc merged from several files (`current.current`) names each entry's file
+    sourced = any("source" in e for e in doc["experiments"].values())
+    lines = ["| experiment | status | verdict | why | run time (sum of its runs) |"
+             + (" from |" if sourced else ""), "|---|---|---|---|---|" + ("---|" * sourced)]
     for name, entry in doc["experiments"].items():
         lines.append(f"| {name} | {entry.get('status')} | {entry.get('verdict') or '—'} | "
                      f"{entry.get('why') or '—'} | "
-                     f"{entry.get('run_seconds_total', 0) / 3600:.1f} h |")
+                     f"{entry.get('run_seconds_total', 0) / 3600:.1f} h |"
+                     + (f" `{entry.get('source', '—')}` |" if sourced else ""))
     for name, entry in doc["experiments"].items():
         res = entry.get("results") or {}
         if entry["spec"]["kind"] in ("join", "leave"):
