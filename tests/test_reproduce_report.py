@@ -453,3 +453,56 @@ def test_old_agents_drift_is_the_recorded_one_against_the_references_fixed_befor
     legacy = {"curve": [{"newcomer_returns": {"random": -100.0}},     # before fixed references
                         {"newcomer_returns": {"random": -141.0}}]}
     assert report.old_agents_drift(legacy) == pytest.approx(0.41)
+
+
+def test_a_stop_saves_the_running_run_and_starts_no_more(tmp_path, monkeypatch):
+    """SIGTERM to the driver (`Driver.stop`): the running worker gets the stop and exits as
+    saved, it goes into the ``stopped`` record, and no other run starts."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from benchmarks.lib import workers
+
+    doc = {"targets": {"0": {"join_target": 0.6}},
+           "experiments": {"fig4a_3g3r": {"name": "fig4a_3g3r", "runs": {
+               "3g3r": {"few_shot": {"0": run(152)},
+                        "few_shot_fine_tune": {"0": run(152)}}}}}}
+    path = tmp_path / "reproduction.json"
+    path.write_text(reproduce.json.dumps(doc))
+    args = SimpleNamespace(
+        seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
+        hold_episodes=200, join_setting=None, leave_min_episodes=500, checkpoint_minutes=30,
+        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1, methods=None)
+    ready = tmp_path / "ready"
+    worker = (f"import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: "
+              f"sys.exit({reproduce.STOPPED_RC})); open({str(ready)!r}, 'w').close(); "
+              "time.sleep(60)")
+    monkeypatch.setattr(workers, "module_command", lambda *a: [sys.executable, "-c", worker])
+    started, stopped = [], []
+    monkeypatch.setattr(reproduce, "run_worker", lambda module, prefix, name, *a: (
+        started.append(name), workers.run_module("unused")))
+    monkeypatch.setattr(reproduce.Driver, "record_stopped",
+                        lambda self, entry, size, method, seed, cap, key: stopped.append(method))
+    driver = reproduce.Driver(args, path)
+    thread = threading.Thread(target=driver.experiments, args=(["fig4a_3g3r"],))
+    thread.start()
+    deadline = time.monotonic() + 120
+    while not ready.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert ready.exists(), "the worker never started"
+    driver.stop()
+    thread.join(120)
+    assert not thread.is_alive()
+    assert len(started) == 1 and stopped == [started[0].split(":")[1]]
+    assert "stopped" not in reproduce.json.loads(path.read_text())["experiments"][
+        "fig4a_3g3r"]["runs"]["3g3r"]
+    assert not workers._RUNNING
+    # a worker killed before it could save does not stop the driver with a traceback
+    monkeypatch.setattr(workers, "module_command",
+                        lambda *a: [sys.executable, "-c", "import sys; sys.exit(-15 % 256)"])
+    driver.one(("fig4a_3g3r", "3g3r", "scratch", 0, 2000))   # stopping: nothing starts
+    assert len(started) == 1
+    with pytest.raises(subprocess.CalledProcessError):
+        workers.run_module("unused")

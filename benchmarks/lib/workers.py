@@ -10,8 +10,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
 
 from benchmarks.lib import REPO, RESULTS
 
@@ -34,9 +36,33 @@ def popen_module(module: str, *args: str) -> subprocess.Popen:
     return subprocess.Popen(module_command(module, *args), cwd=REPO)
 
 
+#: the worker processes this process is waiting on (`stop_workers` passes a stop on)
+_RUNNING: set[subprocess.Popen] = set()
+_RUNNING_LOCK = threading.Lock()
+
+
 def run_module(module: str, *args: str) -> None:
     """Runs ``python -m module *args`` in the repository root; raises on a non-zero exit."""
-    subprocess.run(module_command(module, *args), cwd=REPO, check=True)
+    proc = subprocess.Popen(module_command(module, *args), cwd=REPO)
+    with _RUNNING_LOCK:
+        _RUNNING.add(proc)
+    try:
+        returncode = proc.wait()
+    finally:
+        with _RUNNING_LOCK:
+            _RUNNING.discard(proc)
+    if returncode:
+        raise subprocess.CalledProcessError(returncode, proc.args)
+
+
+def stop_workers() -> int:
+    """Sends SIGTERM to every worker that `run_module` is waiting on (each saves its run
+    and exits, `run_checkpoint.StopRequested`); returns how many it signalled."""
+    with _RUNNING_LOCK:
+        procs = [p for p in _RUNNING if p.poll() is None]
+    for proc in procs:
+        proc.send_signal(signal.SIGTERM)
+    return len(procs)
 
 
 def run_worker(module: str, prefix: str, name: str, size: str | None, seed: int,

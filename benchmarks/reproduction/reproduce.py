@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import subprocess
 import threading
 import time
@@ -37,7 +38,13 @@ from pathlib import Path
 from benchmarks.lib import REPO, RESULTS
 from benchmarks.lib.markdown import has_block, replace_block
 from benchmarks.lib.metadata import base_metadata, git_info
-from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
+from benchmarks.lib.workers import (
+    add_worker_args,
+    init_worker,
+    run_worker,
+    set_env_defaults,
+    stop_workers,
+)
 from benchmarks.reproduction.reproduce_report import finish, markdown
 from benchmarks.reproduction.run_checkpoint import INFLIGHT, STOPPED_RC, run_key
 from benchmarks.reproduction.tuned_transfer import TUNED
@@ -168,6 +175,7 @@ class Driver:
 
     def __init__(self, args, path: Path):
         self.args, self.path, self.lock = args, path, threading.RLock()
+        self.stopping = False
         self.doc = json.loads(path.read_text()) if path.exists() else {}
         self.doc.setdefault("targets", {})
         self.doc.setdefault("experiments", {})
@@ -198,6 +206,16 @@ class Driver:
             tmp = self.path.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(self.doc, indent=1))
             tmp.replace(self.path)
+
+    def stop(self, signum=None, frame=None):
+        """SIGTERM to the driver (a session's end): start no more runs and pass the stop on
+        to the running workers, which save their runs; each goes into the ``stopped``
+        record, and the same command continues it. Without this, a SIGTERM that reached
+        the driver too (``pkill -f``) killed it before it could record them."""
+        if not self.stopping:
+            print(f"stopping: {stop_workers()} running run(s) save themselves; the same "
+                  "command continues them", flush=True)
+        self.stopping = True
 
     def pool_map(self, fn, jobs):
         with ThreadPoolExecutor(self.args.parallel) as pool:
@@ -261,6 +279,8 @@ class Driver:
         return not getattr(self.args, "methods", None) or method in self.args.methods
 
     def one(self, job):
+        if self.stopping:
+            return
         name, size, method, seed, cap = job
         entry = self.doc["experiments"][name]
         with self.lock:
@@ -281,6 +301,10 @@ class Driver:
                 result = self.run(kind, method, seed, size,
                                   targets[f"{kind}_target"], cap)
             except subprocess.CalledProcessError as e:
+                if e.returncode != STOPPED_RC and self.stopping:  # stopped before it could
+                    print(f"[{name}] {size} {method} seed {seed}: stopped (exit "   # save
+                          f"{e.returncode}) before it saved; it starts again", flush=True)
+                    return
                 if e.returncode != STOPPED_RC:
                     raise
                 print(f"[{name}] {size} {method} seed {seed}: stopped and saved; the same "
@@ -449,9 +473,12 @@ def main(argv=None):
     if not names:
         p.error(f"name an experiment ({', '.join(EXPERIMENTS)}) or pass --all")
     driver = Driver(args, path)
+    signal.signal(signal.SIGTERM, driver.stop)
     driver.doc.update(base_metadata())
     driver.experiments(names)
     finish(driver.doc, EXPERIMENTS, path)
+    if driver.stopping:
+        raise SystemExit(STOPPED_RC)
 
 
 if __name__ == "__main__":
