@@ -185,21 +185,26 @@ def test_the_others_run_smallest_cap_first_and_a_seed_with_capped_roma_last(tmp_
         ("5g5r", 1, 2550), ("5g5r", 0, 5000), ("8g8r", 1, 5550), ("8g8r", 0, 30000)]
 
 
-def test_methods_runs_only_the_named_methods_and_leaves_the_rest_to_run(tmp_path,
-                                                                          monkeypatch):
-    """``--methods``: the paper-faithful baseline and scratch run while the tuned one,
-    whose sweep is incomplete, stays among the jobs still to run."""
+def _fig4a_with_roma_runs(tmp_path, methods):
+    """A results file whose 3g3r seed 0 has its RoMA runs (so the others can run), and the
+    driver's arguments for it."""
     doc = {"targets": {"0": {"join_target": 0.6}},
            "experiments": {"fig4a_3g3r": {"name": "fig4a_3g3r", "runs": {
                "3g3r": {"few_shot": {"0": run(152)},
                         "few_shot_fine_tune": {"0": run(152)}}}}}}
     path = tmp_path / "reproduction.json"
     path.write_text(reproduce.json.dumps(doc))
-    args = SimpleNamespace(
+    return path, SimpleNamespace(
         seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
         hold_episodes=200, join_setting=None, leave_min_episodes=500, checkpoint_minutes=30,
-        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1,
-        methods=["matd3_attention", "scratch"])
+        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1, methods=methods)
+
+
+def test_methods_runs_only_the_named_methods_and_leaves_the_rest_to_run(tmp_path,
+                                                                          monkeypatch):
+    """``--methods``: the paper-faithful baseline and scratch run while the tuned one,
+    whose sweep is incomplete, stays among the jobs still to run."""
+    path, args = _fig4a_with_roma_runs(tmp_path, methods=["matd3_attention", "scratch"])
     started = []
     monkeypatch.setattr(reproduce.Driver, "one", lambda self, job: started.append(job))
     driver = reproduce.Driver(args, path)
@@ -465,16 +470,7 @@ def test_a_stop_saves_the_running_run_and_starts_no_more(tmp_path, monkeypatch):
 
     from benchmarks.lib import workers
 
-    doc = {"targets": {"0": {"join_target": 0.6}},
-           "experiments": {"fig4a_3g3r": {"name": "fig4a_3g3r", "runs": {
-               "3g3r": {"few_shot": {"0": run(152)},
-                        "few_shot_fine_tune": {"0": run(152)}}}}}}
-    path = tmp_path / "reproduction.json"
-    path.write_text(reproduce.json.dumps(doc))
-    args = SimpleNamespace(
-        seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
-        hold_episodes=200, join_setting=None, leave_min_episodes=500, checkpoint_minutes=30,
-        pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1, methods=None)
+    path, args = _fig4a_with_roma_runs(tmp_path, methods=None)
     ready = tmp_path / "ready"
     worker = (f"import signal, sys, time; signal.signal(signal.SIGTERM, lambda *a: "
               f"sys.exit({reproduce.STOPPED_RC})); open({str(ready)!r}, 'w').close(); "
