@@ -502,3 +502,24 @@ def test_a_stop_saves_the_running_run_and_starts_no_more(tmp_path, monkeypatch):
     assert len(started) == 1
     with pytest.raises(subprocess.CalledProcessError):
         workers.run_module("unused")
+
+
+def test_a_stopped_tuned_runs_record_is_read_where_its_worker_saved_it(tmp_path, monkeypatch):
+    """A tuned baseline's checkpoint name carries its settings' hash (`join_run_key`); the
+    driver's stop record reads it there, or a stopped tuned run would leave no record."""
+    from benchmarks.reproduction import reproduce_runs
+
+    path, args = _fig4a_with_roma_runs(tmp_path, methods=None)
+    monkeypatch.setattr(reproduce, "INFLIGHT", tmp_path / "inflight")
+    key = reproduce_runs.join_run_key("maac_tuned", "3g3r", 0, 0.6, 2000, args)
+    assert key != reproduce.run_key("join", "maac_tuned", "3g3r", 0, 0.6, 2000)
+    (tmp_path / "inflight" / key).mkdir(parents=True)
+    (tmp_path / "inflight" / key / "loop.json").write_text(reproduce.json.dumps(
+        {"done": 352, "train_seconds": 1.0, "seconds": 2.0, "curve": [], "reached": None,
+         "resumed_at": []}))
+    driver = reproduce.Driver(args, path)
+    driver.record_stopped(driver.doc["experiments"]["fig4a_3g3r"], "3g3r", "maac_tuned", 0,
+                          2000, reproduce.stopped_run_key("join", "maac_tuned", "3g3r", 0,
+                                                          0.6, 2000, args))
+    saved = reproduce.json.loads(path.read_text())["experiments"]["fig4a_3g3r"]["stopped"]
+    assert saved["3g3r"]["maac_tuned"]["0"]["episodes"] == 352

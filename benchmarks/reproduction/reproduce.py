@@ -101,6 +101,15 @@ def cap_for_others(entry: dict, size: str, seed: int, args) -> int | None:
     return int(math.ceil(cap / args.eval_every) * args.eval_every)
 
 
+def stopped_run_key(kind, method, size, seed, target, cap, args) -> str:
+    """The checkpoint name the worker saved under: a join run's carries its settings."""
+    from benchmarks.reproduction.reproduce_runs import join_run_key
+
+    if kind == "join":
+        return join_run_key(method, size, seed, target, cap, args)
+    return run_key(kind, method, size, seed, target, cap)
+
+
 def same_run_elsewhere(doc, name, size, method, seed) -> dict | None:
     """The same join run (size, method, seed, RoMA's cap) done for another experiment
     (Fig. 6's Few-Shot is Fig. 4a's): reused, not run twice."""
@@ -309,9 +318,8 @@ class Driver:
                     raise
                 print(f"[{name}] {size} {method} seed {seed}: stopped and saved; the same "
                       "command continues it", flush=True)
-                self.record_stopped(entry, size, method, seed, cap,
-                                    run_key(kind, method, size, seed,
-                                            targets[f"{kind}_target"], cap))
+                self.record_stopped(entry, size, method, seed, cap, stopped_run_key(
+                    kind, method, size, seed, targets[f"{kind}_target"], cap, self.args))
                 return
         with self.lock:
             runs[str(seed)] = result if same else {**result,

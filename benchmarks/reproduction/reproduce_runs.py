@@ -256,18 +256,30 @@ def fine_tune_episodes(algo, hold_episodes: int) -> int:
     return cfg.few_shot_episodes + hold_episodes
 
 
-def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
-    model, dynamic = JOIN_METHODS[method]
+def join_overrides(method: str, args) -> dict:
+    """The settings on top of the method's own: the sweep's pick, then --join-setting."""
     tuned = tuned_transfer(method) if method in TUNED else None
-    # --join-setting goes on top of the sweep's pick.
-    overrides = {**(tuned["settings"] if tuned else {}),
-                 **join_settings(method, getattr(args, "join_setting", None))}
-    dynamic = {**dynamic, **overrides}
-    g, r = team_sizes(size)
+    return {**(tuned["settings"] if tuned else {}),
+            **join_settings(method, getattr(args, "join_setting", None))}
+
+
+def join_run_key(method: str, size: str, seed: int, target: float, cap: int, args) -> str:
+    """The run's checkpoint name; the driver reads a stopped run's record under it."""
     key = run_key("join", method, size, seed, target, cap)
+    overrides = join_overrides(method, args)
     if overrides:                          # a stopped run continues only with its settings
         key += "_" + hashlib.sha256(json.dumps(overrides, sort_keys=True).encode()) \
             .hexdigest()[:12]
+    return key
+
+
+def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -> dict:
+    model, dynamic = JOIN_METHODS[method]
+    tuned = tuned_transfer(method) if method in TUNED else None
+    overrides = join_overrides(method, args)
+    dynamic = {**dynamic, **overrides}
+    g, r = team_sizes(size)
+    key = join_run_key(method, size, seed, target, cap, args)
     checkpoint = RunCheckpoint(key, args.checkpoint_minutes)
     if checkpoint.exists():
         algo, loop = checkpoint.load(algo_class(model))
