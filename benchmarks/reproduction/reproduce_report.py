@@ -509,8 +509,11 @@ def plot_fig5(table: dict, out_dir: Path) -> None:
     plt = pyplot()
     sizes = sorted(table, key=lambda s: int(s.split("g")[0]))
     fig, ax = plt.subplots(figsize=(6, 4))
-    for m in ("few_shot", "matd3_attention"):
+    # MAAC's tuned transfer is issue 30's second tuned baseline (v0.4's file has none).
+    for m in ("few_shot", "matd3_attention", "maac_tuned"):
         have = [s for s in sizes if m in table[s]["methods"]]
+        if not have:
+            continue
         x = [int(s.split("g")[0]) for s in have]
         rows = [table[s]["methods"][m] for s in have]
         st = [row["episodes_to_target_median"] for row in rows]
