@@ -143,8 +143,10 @@ FAST_LEARNING = dict(env_steps_per_cycle=20, train_batch_size_per_learner=256,
 
 
 @pytest.mark.parametrize("algo,training", [
+    # float32 named: "auto" is bf16 on a CPU with native bfloat16, where this run ended
+    # at -21.0 after its 500 iterations (floor -12): a known limit (CHANGELOG).
     ("MATD3Attention", dict(hidden_dim=16, policy_feature_dim=32, value_feature_dim=32,
-                            block_hidden_dim=32)),
+                            block_hidden_dim=32, token_encoder_dtype="float32")),
     ("MAAC", dict(hidden_dim=64)),
 ])
 def test_short_training_run_raises_finding_home_return(ray_session, algo, training):

@@ -428,8 +428,13 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
     score, while every other weight stays bitwise frozen."""
     config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
               .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+              # float32 named, not "auto": on a CPU with native bfloat16 (avx512_bf16)
+              # "auto" runs the token encoders in bf16, and there this newcomer ended at
+              # 0.01 / -0.87 / 0.82 (seeds 0 / 1 / 2) against 0.96 / 1.09 / 0.93 in
+              # float32: a known limit (CHANGELOG), not what this test measures.
               .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
-                        num_steps_sampled_before_learning_starts=500, **CLONABLE)
+                        num_steps_sampled_before_learning_starts=500,
+                        token_encoder_dtype="float32", **CLONABLE)
               .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
                               init_search_total_episodes=60)
               .debugging(seed=0))

@@ -121,7 +121,9 @@ def test_ensemble_mixture_is_a_probability_mixture():
 def test_bfloat16_token_encoders_stay_close_to_float32():
     """``token_encoder_dtype="bfloat16"``: same weights, same outputs up to bf16 rounding
     (the encoders' ops run under autocast; their outputs come back as float32)."""
-    m32, probe = build_module(env_config={"num_green": 2, "num_red": 2})
+    # float32 named: "auto" (the default) is bfloat16 itself on a CPU with native bf16.
+    m32, probe = build_module(env_config={"num_green": 2, "num_red": 2},
+                              token_encoder_dtype="float32")
     m16, _ = build_module(env_config={"num_green": 2, "num_red": 2},
                           token_encoder_dtype="bfloat16")
     m16.set_state(m32.get_state())
