@@ -10,15 +10,10 @@ them, passes roster changes through, and adds RLlib's ``"__all__"`` flags.
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from .base import TeamParticleEnv
-
-# Adapters created in this process without an env context, in order (see `copy_index`).
-_instance_counter = itertools.count()
 
 
 def copy_index(env_context) -> int:
@@ -39,17 +34,18 @@ class RLlibParallelEnv(MultiAgentEnv):
     entity tokens (`entity_token_spec`, found through ``par_env``) trains with RoMA.
 
     Pass RLlib's ``env_context`` (the env creator's argument): it gives the runner's index
-    and the copy's (`copy_index`), which salt the env's seeds. Without it the copies are
-    numbered in the order this process built them, so a seeded run then depends on what the
-    process ran before."""
+    and the copy's (`copy_index`), which salt the env's seeds. Without it the salt is
+    ``(worker_index, vector_index)`` as given, never what the process built before: give
+    each copy its own ``vector_index``, or the copies of one runner play the same episodes."""
 
-    def __init__(self, par_env, worker_index: int = 0, *, env_context=None):
+    def __init__(self, par_env, worker_index: int = 0, *, vector_index: int = 0,
+                 env_context=None):
         super().__init__()
         self.par_env = par_env
         if hasattr(env_context, "worker_index"):           # RLlib's EnvContext
             self._seed_salt = (int(env_context.worker_index or 0), copy_index(env_context))
         else:
-            self._seed_salt = (int(worker_index), next(_instance_counter))
+            self._seed_salt = (int(worker_index), int(vector_index))
         self.possible_agents = list(par_env.possible_agents)
         self.agents = list(getattr(par_env, "agents", None) or [])   # mpe2: only after reset
         self.observation_spaces = {a: par_env.observation_space(a) for a in self.possible_agents}

@@ -156,12 +156,12 @@ def test_common_reset_seeds_work_for_any_pettingzoo_env():
         obs, _ = env.reset(seed=seed)
         return np.concatenate([np.ravel(obs[a]["tokens"]) for a in sorted(obs)])
 
-    def adapter(worker):
+    def adapter(worker, copy=0):
         return RLlibParallelEnv(EntityTokenWrapper(simple_spread_v4.parallel_env(N=2)),
-                                worker_index=worker)
+                                worker_index=worker, vector_index=copy)
 
-    env, other, twin = adapter(1), adapter(1), adapter(1)
-    twin._seed_salt = env._seed_salt      # the same copy in another run of the same script
+    # twin: the same copy in another run of the same script; other: the runner's next copy
+    env, other, twin = adapter(1), adapter(1, copy=1), adapter(1)
     first_obs(env, seed=0)
     env.fix_reset_seed(123)
     fixed = [first_obs(env) for _ in range(3)]

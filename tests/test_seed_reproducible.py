@@ -77,3 +77,97 @@ def test_a_second_seeded_algorithm_in_one_process_plays_the_same_episodes(ray_se
     second = first_observations()
     assert len(first) == 2 and not np.array_equal(first[0], first[1])   # copies differ
     assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+
+
+def _make_without_context(cfg):
+    """A user's own env creator that hands the adapter the runner's index but not RLlib's
+    env context (as `test_fault_tolerance` does): its seeds come from its arguments only
+    (both copies here salt with (0, 0): no ``vector_index`` is given)."""
+    from rllib_roma.envs import make_env
+    from rllib_roma.envs.rllib_adapter import RLlibTeamEnv
+
+    return RLlibTeamEnv(make_env("finding_home", **dict(cfg)),
+                        worker_index=getattr(cfg, "worker_index", 0))
+
+
+def _weights_digest(algo, parameters_only=False) -> str:
+    """All learner modules' state (weights, targets, counters), or only their parameters."""
+    import hashlib
+
+    from roma_helpers import local_learner
+
+    module = local_learner(algo).module
+    h = hashlib.sha256()
+    for mid in sorted(module.keys()):
+        tensors = (dict(module[mid].named_parameters()) if parameters_only
+                   else module[mid].state_dict())
+        for name, t in sorted(tensors.items()):
+            h.update(mid.encode() + name.encode() + t.detach().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("env", ["finding_home", "finding_home_without_context"])
+def test_a_seeded_run_trains_the_same_weights_whatever_the_process_built_before(
+        ray_session, env):
+    """The first, second and third seeded build of one process train bitwise the same
+    weights, with other envs and adapters built in between: env seeds come from the config
+    seed, the runner's index and the copy's, never from a per-process count. Before the fix
+    an adapter built without RLlib's env context took its copy number from such a count
+    (``_instance_counter``), and ``finding_home_without_context`` trained other weights in
+    each build."""
+    from ray.tune.registry import register_env
+    from rllib_roma.envs import make_env, make_rllib_env
+    from rllib_roma.envs.rllib_adapter import RLlibParallelEnv
+
+    import rllib_roma
+
+    register_env("finding_home_without_context", _make_without_context)
+
+    def seeded_run() -> tuple[str, str, str]:
+        algo = (rllib_roma.RoMAConfig()
+                .environment(env, env_config={"num_green": 2, "num_red": 2, "capacity": 3})
+                .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
+                .training(train_batch_size_per_learner=32,
+                          num_steps_sampled_before_learning_starts=50, env_steps_per_cycle=50,
+                          critic_updates_per_cycle=2, **TINY)
+                .debugging(seed=7)).build_algo()
+        try:
+            built = _weights_digest(algo, parameters_only=True)
+            for _ in range(3):
+                algo.train()
+            return built, _weights_digest(algo, parameters_only=True), _weights_digest(algo)
+        finally:
+            algo.stop()
+
+    runs = []
+    for _ in range(3):
+        runs.append(seeded_run())
+        make_rllib_env("finding_home", {})                  # other envs in between, which
+        RLlibParallelEnv(make_env("finding_home"))          # a per-process count would see
+        RLlibParallelEnv(make_env("finding_home"), worker_index=1)
+    (built, trained, _), *_ = runs
+    assert trained != built                                 # the learner did update
+    assert runs[0] == runs[1] == runs[2], runs
+
+
+def test_an_adapter_without_env_context_seeds_from_its_arguments_only():
+    """Built without RLlib's env context, an adapter derives its env seeds from
+    ``worker_index`` and ``vector_index`` alone: the same arguments give the same seeds
+    however many adapters the process built before, other arguments other seeds."""
+    from rllib_roma.envs import make_env, make_rllib_env
+    from rllib_roma.envs.rllib_adapter import RLlibParallelEnv, RLlibTeamEnv
+
+    def seed_of(cls=RLlibTeamEnv, **indices):
+        return cls(make_env("finding_home"), **indices)._derive_seed(11)
+
+    first = seed_of(worker_index=2, vector_index=1)
+    for _ in range(3):
+        seed_of()
+        seed_of(RLlibParallelEnv, worker_index=2, vector_index=1)
+        make_rllib_env("finding_home", {})
+    assert seed_of(worker_index=2, vector_index=1) == first
+    assert seed_of(RLlibParallelEnv, worker_index=2, vector_index=1) == first
+    assert seed_of() == seed_of(worker_index=0, vector_index=0)
+    others = {seed_of(worker_index=2), seed_of(worker_index=1, vector_index=1),
+              seed_of(worker_index=2, vector_index=2)}
+    assert first not in others and len(others) == 3
