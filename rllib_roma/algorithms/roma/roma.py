@@ -219,6 +219,7 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_lr_full_up_to: int | None = NotProvided,
         few_shot_lr_warmup_updates: int = NotProvided,
         few_shot_lr_half_life_updates: int = NotProvided,
+        few_shot_trust_radius: float | None = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         hide_newcomer_embedding: bool | None = NotProvided,
@@ -293,9 +294,7 @@ class RoMAConfig(AlgorithmConfig):
         (``extra_env_config``: on top of ``env_config``, e.g. to validate a schedule).
 
         Built once per creator and env config in a process (`_PROBE_ENVS`): a probe is
-        only read, and an adapter built without RLlib's env context salts its seeds with
-        how many envs the process built before (`RLlibParallelEnv`), so a seeded run must
-        not depend on how often its config asked for one.
+        only read, so one is enough however often the config asks for it.
         """
         from ray.tune.registry import ENV_CREATOR, _global_registry
 
