@@ -1,6 +1,8 @@
 """The join measure the method cannot move (issue 30): the newcomer score's references are
 fixed at the join and every point reports the old agents' drift against them; a crossing
-reaches the target only if the run's final measure, ``hold_episodes`` later, holds it."""
+reaches the target only if it holds over issue 51's window (every point to 1200 episodes
+after the join, or ``hold_episodes`` after the crossing, >= 0.9 x the target, the last and
+the final measure >= the target; `benchmarks.lib.hold_rule`, tests/test_hold_rule.py)."""
 
 from types import SimpleNamespace
 
@@ -147,18 +149,26 @@ def test_runs_with_other_join_settings_go_to_another_file(tmp_path):
 
     from benchmarks.reproduction import reproduce
 
-    def args(join_setting):
-        return SimpleNamespace(
-            seeds=[0], eval_every=50, eval_episodes=40, confirm_episodes=200, num_envs=4,
-            hold_episodes=200, join_setting=join_setting, leave_min_episodes=500,
-            checkpoint_minutes=30, pp_stages=[200], roma_cap=3000, min_cap=2000, parallel=1)
+    def args(join_setting, **kw):
+        return SimpleNamespace(**{
+            "seeds": [0], "eval_every": 50, "eval_episodes": 40, "confirm_episodes": 200,
+            "num_envs": 4, "hold_episodes": 200, "join_setting": join_setting,
+            "leave_min_episodes": 500, "checkpoint_minutes": 30, "pp_stages": [200],
+            "roma_cap": 3000, "min_cap": 2000, "parallel": 1, **kw})
 
     path = tmp_path / "reproduction.json"
-    path.write_text(json.dumps({"settings": {"eval_every": 50, "eval_episodes": 40,
-                                             "confirm_episodes": 200}}))   # as before
+    settings = {"eval_every": 50, "eval_episodes": 40, "confirm_episodes": 200,
+                "hold_episodes": 200}
+    path.write_text(json.dumps({"settings": settings}))   # measured before issue 51
+    with pytest.raises(SystemExit, match="another hold rule .before issue 51.*--out"):
+        reproduce.Driver(args(None), path)
+    path.write_text(json.dumps({"settings": {**settings, "hold_rule": "issue51",
+                                             "hold_after_join": 1200}}))
     reproduce.Driver(args(None), path)                    # the same rules: continues
     with pytest.raises(SystemExit, match="holds runs measured with other settings"):
         reproduce.Driver(args(["few_shot:few_shot_lr=3e-3"]), path)
+    with pytest.raises(SystemExit, match="holds runs measured with other settings"):
+        reproduce.Driver(args(None, hold_after_join=600), path)    # another window
 
 
 def test_the_references_see_the_old_agents_as_before_the_join():
@@ -198,3 +208,148 @@ def test_the_references_see_the_old_agents_as_before_the_join():
         reproduce_runs.Measure = original
     assert torch.equal(seen["w"], before["green_0"]["weight"])     # measured pre-join
     assert torch.equal(lin["green_0"].weight, after["green_0"]["weight"])   # restored
+
+
+# ---------------------------------------------------------------------------- issue 51
+HOLD = {"hold_after_join": 1200, "hold_episodes": 200}
+
+
+def scores_at(algo, scores: dict):
+    """The newcomer score at the algorithm's episode: the value of the last key <= it."""
+    def measure(episodes, seed):
+        done = algo.dynamic_agents.episodes
+        score = scores[max(k for k in scores if k <= done)]
+        return {"newcomer_score": score, "team_score": score}
+    return measure
+
+
+def test_every_run_trains_to_1200_after_the_join_and_is_judged_over_the_window():
+    """Crossing at 52 with the rule's window: the run goes on to 1200 (the old rule
+    stopped at 52 + 200), and holds."""
+    algo = FakeAlgo()
+    out = reproduce_runs.run_to_target(algo, rising_measure(algo), "newcomer_score", 0.5,
+                                       3000, ARGS, "test", **HOLD)
+    assert out["crossed_at"] == out["episodes_to_target"] == 52 and out["held"]
+    assert out["episodes"] >= 1200 and algo.dynamic_agents.episodes >= 1200
+    assert out["curve"][-1]["episodes"] == out["episodes"] < 1200 + ARGS.eval_every
+    assert out["hold_rule"] == "issue51" and out["hold_window"]["to"] == 1200
+    assert out["min_after_crossing"] == pytest.approx(0.52)
+    assert out["last_in_window"]["episodes"] == out["episodes"]
+
+
+def test_a_dip_after_the_crossing_is_not_reached_though_the_final_measure_holds():
+    """Crosses at 52, falls to 0.3 (< 0.9 x 0.5) between 600 and 700, recovers: the old
+    rule (the final measure only, 200 after the crossing) counted 52; issue 51's does not,
+    and says why."""
+    algo = FakeAlgo()
+    measure = scores_at(algo, {0: 0.0, 52: 1.0, 600: 0.3, 700: 1.0})
+    out = reproduce_runs.run_to_target(algo, measure, "newcomer_score", 0.5, 3000, ARGS,
+                                       "test", **HOLD)
+    assert out["crossed_at"] == 52 and out["final"]["newcomer_score"] == 1.0
+    assert not out["held"] and out["capped"] and out["episodes_to_target"] is None
+    assert out["min_after_crossing"] == 0.3
+    assert out["hold_failure"].startswith("point at 600 was 0.300 < 0.9 x target")
+    assert out["episodes"] >= 1200
+
+
+def test_a_late_crossing_trains_to_200_past_it():
+    algo = FakeAlgo()
+    measure = scores_at(algo, {0: 0.0, 1100: 1.0})
+    out = reproduce_runs.run_to_target(algo, measure, "newcomer_score", 0.5, 3000, ARGS,
+                                       "test", **HOLD)
+    assert out["crossed_at"] == 1100 and out["held"]
+    assert out["episodes"] >= 1300 and out["hold_window"]["to"] == 1300
+
+
+def test_an_unreached_run_with_a_short_cap_still_trains_to_1200_and_crosses_only_by_it():
+    algo = FakeAlgo()
+    measure = scores_at(algo, {0: 0.0, 700: 1.0})
+    out = reproduce_runs.run_to_target(algo, measure, "newcomer_score", 0.5, 600, ARGS,
+                                       "test", **HOLD)
+    assert out["episodes"] >= 1200
+    assert out["crossed_at"] is None and out["capped"]
+    assert not any("confirm" in p for p in out["curve"])     # nothing past the cap counts
+
+
+@pytest.mark.parametrize("mode, phase, model, minimum", [
+    ("few_shot", 3000, "RoMA", 1200),                 # Few-Shot included
+    ("few_shot_fine_tune", 1000, "RoMA", 1200),       # phase end + 200 = 1200
+    ("few_shot_fine_tune", 1500, "MAAC", 1700),       # a longer phase: its end + 200
+    ("few_shot_fine_tune", 500, "MAAC", 1200),        # a tuned phase of 500: still 1200
+    ("few_shot", 3000, None, 1200)])                  # scratch: 1200 from its start
+def test_every_join_method_trains_to_at_least_1200(mode, phase, model, minimum):
+    algo = FakeAlgo()
+    algo.config = SimpleNamespace(adaptation_mode=mode, few_shot_episodes=phase)
+    args = SimpleNamespace(min_episodes=0, **HOLD)
+    assert reproduce_runs.join_min_episodes(algo, model, args) == minimum
+    args.min_episodes = 2000                          # a study's diagnostic: longer
+    assert reproduce_runs.join_min_episodes(algo, model, args) == max(2000, minimum)
+
+
+def test_a_run_stopped_under_the_old_rule_is_neither_continued_nor_mixed(tmp_path):
+    """The checkpoint name carries the rule and its window, and a stopped run's loop
+    without the rule (saved by the code before issue 51) is refused."""
+    args = SimpleNamespace(join_setting=None, **HOLD)
+    key = reproduce_runs.join_run_key("few_shot", "3g3r", 0, 0.6, 3000, args)
+    assert key.endswith("_hold-issue51-1200-200")
+    assert key != reproduce_runs.join_run_key("few_shot", "3g3r", 0, 0.6, 3000,
+                                              SimpleNamespace(join_setting=None,
+                                                              hold_after_join=600,
+                                                              hold_episodes=200))
+    algo = FakeAlgo(40)
+    old_loop = {"start": 0, "curve": [{"episodes": 0, "newcomer_score": 0.1}],
+                "reached": None, "at_target": None, "train_seconds": 1.0, "seconds": 1.0,
+                "next_eval": 50, "resumed_at": []}
+    with pytest.raises(ValueError, match="saved under hold rule before issue 51"):
+        reproduce_runs.run_to_target(algo, rising_measure(algo), "newcomer_score", 0.5,
+                                     3000, ARGS, "test", loop=old_loop, **HOLD)
+    out = reproduce_runs.run_to_target(algo, rising_measure(algo), "newcomer_score", 0.5,
+                                       3000, ARGS, "test",
+                                       loop={**old_loop, "hold_rule": "issue51"}, **HOLD)
+    assert out["resumed_at_episodes"] == [40] and out["held"]
+
+
+def test_a_probe_row_carries_the_hold_verdict_and_the_search_split():
+    """join_probes' row takes run_to_target's verdict (one rule, `judge_hold`) and the
+    same `search_split` as the reproduction's runs."""
+    from benchmarks.lib.hold_rule import judge_hold
+    from benchmarks.studies.join_probes import summarize
+
+    curve = [{"episodes": e, "newcomer_score": s, "old_agents_drift": 0.0}
+             for e, s in ((0, 0.1), (100, 0.9), (150, 0.3), (1200, 0.9))]
+    curve[1]["confirm"] = {"newcomer_score": 0.9}
+    final = {"newcomer_score": 0.9, "team_score": 1.0, "old_agents_drift": 0.0}
+    verdict = judge_hold(curve, "newcomer_score", 0.6, final=final)
+    run = {"curve": curve, "final": final, "target": 0.6, "cap": 1500, "episodes": 1200,
+           "wall_seconds": 1.0, "code": None, **verdict,
+           "events": [{"event": "join", "episode": 0},
+                      {"event": "init_search", "episode": 100,
+                       "chosen": {"green_2": "green_0"}}]}
+    row = summarize(run)
+    assert row["crossed_at"] == 100 and row["held"] is False and row["capped"] is True
+    assert row["min_after_crossing"] == 0.3 and row["hold_rule"] == "issue51"
+    assert row["hold_failure"].startswith("point at 150 was 0.300")
+    assert (row["search_episodes"], row["learning_episodes"]) == (100, None)
+    curve[2]["newcomer_score"] = 0.7                       # above 0.9 x 0.6: it holds
+    row = summarize({**run, **judge_hold(curve, "newcomer_score", 0.6, final=final)})
+    assert row["episodes_to_target"] == 100 and row["min_after_crossing"] == 0.7
+    assert (row["search_episodes"], row["learning_episodes"]) == (100, 0)
+
+
+def test_join_probes_adds_no_row_to_a_file_of_another_hold_rule(tmp_path, capsys):
+    import json
+
+    from benchmarks.studies import join_probes
+
+    path = tmp_path / "transfer_sweep.json"
+    path.write_text(json.dumps({"targets": {}, "runs": {"parallel/3g3r/10": {"seed": 10}}}))
+    assert join_probes.other_rule_rows(path) == ["parallel/3g3r/10"]
+    before = path.read_text()
+    with pytest.raises(SystemExit) as err:
+        join_probes.main(["--seeds", "10", "--out", str(path)])
+    assert err.value.code == 2 and "another hold rule" in capsys.readouterr().err
+    assert path.read_text() == before                       # not even its metadata
+    path.write_text(json.dumps({"targets": {}, "runs": {
+        "parallel/3g3r/10": {"seed": 10, "hold_rule": "issue51"}}}))
+    assert join_probes.other_rule_rows(path) == []
+    assert join_probes.other_rule_rows(tmp_path / "new.json") == []

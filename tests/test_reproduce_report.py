@@ -270,7 +270,7 @@ def test_a_run_stopped_by_the_session_is_recorded_apart_and_still_to_run(tmp_pat
         "kind": "join", "sizes": ["8g8r"], "roma": ["few_shot"],
         "others": ["matd3_attention"]})
     monkeypatch.setattr(reproduce, "INFLIGHT", tmp_path / "inflight")
-    key = reproduce.run_key("join", "matd3_attention", "8g8r", 0, 0.6, 30000)
+    key = reproduce.stopped_run_key("join", "matd3_attention", "8g8r", 0, 0.6, 30000, args)
     (tmp_path / "inflight" / key).mkdir(parents=True)
     (tmp_path / "inflight" / key / "loop.json").write_text(reproduce.json.dumps({
         "done": 2100, "train_seconds": 2500.0, "seconds": 2900.0, "reached": None,
@@ -523,3 +523,60 @@ def test_a_stopped_tuned_runs_record_is_read_where_its_worker_saved_it(tmp_path,
                                                           0.6, 2000, args))
     saved = reproduce.json.loads(path.read_text())["experiments"]["fig4a_3g3r"]["stopped"]
     assert saved["3g3r"]["maac_tuned"]["0"]["episodes"] == 352
+
+
+def judged(episodes, low, why=None, search=None, target=0.8, **kw):
+    """A run as issue 51's rule writes it (`hold_rule.judge_hold`, `search_split`)."""
+    r = run(episodes, **kw)
+    r.update(hold_rule="issue51", target=target, min_after_crossing=low,
+             crossed_at=episodes if why is None else 300, held=why is None,
+             hold_failure=why)
+    if search is not None:
+        r.update(search_episodes=search,
+                 learning_episodes=None if episodes is None else episodes - search)
+    return r
+
+
+def test_the_tables_show_the_lowest_point_after_the_crossing_and_search_plus_learning():
+    why = "point at 600 was 0.400 < 0.9 x target (0.720)"
+    fs = {"0": judged(152, 0.88, search=100), "1": judged(None, 0.4, why, search=100),
+          "2": judged(252, 0.96, search=100)}
+    base = {"0": judged(1200, 0.8, cap=2000), "1": judged(None, None, cap=2000),
+            "2": judged(1400, 0.76, cap=2000)}
+    base["1"]["crossed_at"] = None
+    table = join_table("3g3r", {"few_shot": fs, "matd3_attention": base})
+    entry = {"name": "fig4a_3g3r", "spec": {"kind": "join", "roma": ["few_shot"]},
+             "results": table}
+    md = report.markdown({"experiments": {"fig4a_3g3r": entry}})
+    header = next(ln for ln in md.splitlines() if ln.startswith("| method |"))
+    assert ("| episodes to target | median | min after crossing (× target) per seed | "
+            "search + learning episodes per seed | training s") in header
+    row = next(ln for ln in md.splitlines() if ln.startswith("| Few-Shot |"))
+    assert "| 152 / ≥ 3000 / 252 | 252 | 1.10 / 0.50 / 1.20 | 100 + 52 / 100 + — / " \
+           "100 + 152 |" in row
+    row = next(ln for ln in md.splitlines() if ln.startswith("| MATD3 + Attention"))
+    assert "| 1.00 / — / 0.95 | — / — / — |" in row         # no search; seed 1 never crossed
+    lines = md.splitlines()
+    rows = lines[lines.index(header):]
+    assert all(ln.count("|") == header.count("|") for ln in rows if ln.startswith("|"))
+    note = report.not_held_note(table["3g3r"]["methods"])
+    assert "did not hold it over the window" in note
+    assert f"Few-Shot seed 1 (crossed at 300; {why})" in note
+    assert "fell below it by the run's final measure" not in note   # no old-rule run
+
+
+def test_older_runs_keep_their_tables_and_notes():
+    """Runs from before issue 51 (no ``hold_rule``): no new columns, no new keys in the
+    summary, the old note."""
+    fs = {"0": run(152), "1": {**run(None), "crossed_at": 250, "held": False}}
+    table = join_table("3g3r", {"few_shot": fs})
+    summary = table["3g3r"]["methods"]["few_shot"]
+    assert not {"min_after_crossing", "search_episodes", "hold_failure"} & set(summary)
+    entry = {"name": "fig4a_3g3r", "spec": {"kind": "join", "roma": ["few_shot"]},
+             "results": table}
+    md = report.markdown({"experiments": {"fig4a_3g3r": entry}})
+    assert "| method | episodes to target | median | training s to target (median) |" in md
+    assert "min after crossing" not in md and "search + learning" not in md
+    assert report.not_held_note(table["3g3r"]["methods"]) == (
+        "Crossed the target (confirmed) and fell below it by the run's final measure, so "
+        "counted as not reached (capped): Few-Shot seed 1 (crossed at 250).")

@@ -16,6 +16,10 @@ Rules (the issue's, written out in docs/reproduction.md):
 * every method runs to its target (confirmed on other seeds) or to its cap: RoMA's own
   methods to ``--roma-cap``; the others to 10× the episodes that the seed's slowest RoMA
   method needed, and never less than ``--min-cap``; a capped figure is a lower bound;
+* a crossing counts only if it holds (issue 51, `benchmarks.lib.hold_rule`): every point
+  from it to ``--hold-after-join`` (1200) episodes after the join or ``--hold-episodes``
+  (200) after it, whichever is later, >= 0.9 × the target, the last >= the target; every
+  run trains to at least 1200; a file holds runs of one hold rule only;
 * evaluation every ``--eval-every`` (≤ 50) episodes, greedy, fixed seeds;
 * each finished run is written to ``benchmarks/results/reproduction.json`` at once; a run
   that is there is not run again (a stopped command continues where it ended).
@@ -36,6 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from benchmarks.lib import REPO, RESULTS
+from benchmarks.lib.hold_rule import AFTER_JOIN, HOLD_RULE
 from benchmarks.lib.markdown import has_block, replace_block
 from benchmarks.lib.metadata import base_metadata, git_info
 from benchmarks.lib.workers import (
@@ -192,6 +197,7 @@ class Driver:
             "--eval-every", args.eval_every, "--eval-episodes", args.eval_episodes,
             "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
             "--hold-episodes", args.hold_episodes,
+            "--hold-after-join", getattr(args, "hold_after_join", AFTER_JOIN),
             "--leave-min-episodes", args.leave_min_episodes,
             "--checkpoint-minutes", args.checkpoint_minutes,
             "--pp-stages", *args.pp_stages,
@@ -200,8 +206,17 @@ class Driver:
             "eval_every", "eval_episodes", "confirm_episodes", "hold_episodes", "num_envs",
             "roma_cap", "join_setting",
             "min_cap", "leave_min_episodes", "pp_stages")}
+        self.settings.update(hold_rule=HOLD_RULE,
+                             hold_after_join=getattr(args, "hold_after_join", AFTER_JOIN))
         old = self.doc.get("settings")
-        compared = ("eval_every", "eval_episodes", "confirm_episodes", "join_setting")
+        if old and old.get("hold_rule") != HOLD_RULE:
+            raise SystemExit(f"{path} holds runs measured under another hold rule "
+                             f"({old.get('hold_rule') or 'before issue 51'}), not "
+                             f"{HOLD_RULE} (docs/reproduction.md rule 3); write issue 51's "
+                             "runs to another --out, e.g. "
+                             "benchmarks/results/reproduction_hold.json")
+        compared = ("eval_every", "eval_episodes", "confirm_episodes", "join_setting",
+                    "hold_rule", "hold_after_join", "hold_episodes")
         if old and {k: old.get(k) or None for k in compared} != \
                 {k: self.settings[k] or None for k in compared}:
             raise SystemExit(f"{path} holds runs measured with other settings ({old}); "
@@ -409,8 +424,13 @@ def main(argv=None):
                    help="episodes (other fixed seeds) that confirm a crossing; also the "
                         "final measure and the old-agent level")
     p.add_argument("--hold-episodes", type=int, default=200,
-                   help="a join run trains on this long after its confirmed crossing; the "
-                        "target counts as reached only if the final measure then holds it")
+                   help="the hold window runs at least this long after the first "
+                        "confirmed crossing (docs/reproduction.md rule 3)")
+    p.add_argument("--hold-after-join", type=int, default=AFTER_JOIN,
+                   help="... and at least this long after the join (or the start, the "
+                        "leave): every run trains to it, and the crossing counts only if "
+                        "every point of the window is >= 0.9 x the target and its last "
+                        ">= the target (issue 51)")
     p.add_argument("--join-setting", action="append", metavar="[METHOD:]KEY=VALUE",
                    help="a dynamic_agents setting on top of a join method's (repeatable; "
                         "without METHOD: every join method but scratch, which has no "

@@ -111,12 +111,37 @@ def drift_note(methods: dict) -> str | None:
             "tokens changed how the old agents act.")
 
 
+def hold_summary(runs: dict) -> dict:
+    """What issue 51's hold rule adds to a method's row, from the runs it judged (those
+    with ``hold_rule``; older runs add nothing, so older files' tables stay as they were):
+    per seed the lowest point after the crossing (``min_after_crossing``, and × the
+    target), why a crossing did not hold, and, for runs with a start search, episodes to
+    target split into search + learning."""
+    judged = {s: r for s, r in runs.items() if r.get("hold_rule")}
+    if not judged:
+        return {}
+
+    def of_target(r):
+        low, target = r.get("min_after_crossing"), r.get("target")
+        return None if low is None or not target else low / target
+
+    out = {"hold_rule": sorted({r["hold_rule"] for r in judged.values()}),
+           "min_after_crossing": {s: r.get("min_after_crossing") for s, r in judged.items()},
+           "min_after_crossing_of_target": {s: of_target(r) for s, r in judged.items()},
+           "hold_failure": {s: r.get("hold_failure") for s, r in judged.items()
+                            if r.get("crossed_at") is not None and not r.get("held")}}
+    if any(r.get("search_episodes") is not None for r in judged.values()):
+        out["search_episodes"] = {s: r.get("search_episodes") for s, r in judged.items()}
+        out["learning_episodes"] = {s: r.get("learning_episodes") for s, r in judged.items()}
+    return out
+
+
 def method_summary(runs: dict) -> dict:
     eps = {s: _episodes(r) for s, r in runs.items()}
     secs = [r["train_seconds_to_target"] if r["train_seconds_to_target"] is not None
             else r["train_seconds"] for r in runs.values()]
     key = next(iter(runs.values()))["key"]
-    return {
+    return {**hold_summary(runs),
         "episodes_to_target": {s: e for s, (e, _) in eps.items()},
         "capped": {s: lb for s, (_, lb) in eps.items()},
         "episodes_to_target_median": median_range([e for e, _ in eps.values()]),
@@ -136,13 +161,28 @@ def method_summary(runs: dict) -> dict:
 
 
 def not_held_note(methods: dict) -> str | None:
-    """One line naming the runs that crossed the target and did not hold it, or None."""
-    hits = [f"{LABELS.get(m, m)} seed {s} (crossed at {e})" for m, row in methods.items()
-            for s, e in sorted(row.get("crossed_not_held", {}).items())]
-    if not hits:
-        return None
-    return ("Crossed the target (confirmed) and fell below it by the run's final measure, "
-            "so counted as not reached (capped): " + ", ".join(hits) + ".")
+    """One line naming the runs that crossed the target and did not hold it, or None:
+    under issue 51's rule with the reason (`hold_rule.judge_hold`'s ``hold_failure``),
+    under issue 30's as before (the final measure fell below the target)."""
+    hits, judged = [], []
+    for m, row in methods.items():
+        why = row.get("hold_failure", {})
+        for s, e in sorted(row.get("crossed_not_held", {}).items()):
+            if s in why:
+                judged.append(f"{LABELS.get(m, m)} seed {s} (crossed at {e}; {why[s]})")
+            else:
+                hits.append(f"{LABELS.get(m, m)} seed {s} (crossed at {e})")
+    lines = []
+    if hits:
+        lines.append("Crossed the target (confirmed) and fell below it by the run's final "
+                     "measure, so counted as not reached (capped): " + ", ".join(hits) + ".")
+    if judged:
+        lines.append("Crossed the target (confirmed) and did not hold it over the window "
+                     "(issue 51: every point from the crossing to 1200 episodes after the "
+                     "join, or 200 after the crossing, ≥ 0.9 × the target, the last ≥ the "
+                     "target), so counted as not reached (capped): " + ", ".join(judged)
+                     + ".")
+    return " ".join(lines) or None
 
 
 def stopped_note(entry: dict, size: str) -> str | None:
@@ -645,7 +685,10 @@ def finish(doc: dict, experiments: dict, path: Path) -> None:
                 print(f"   {size} {m:20s} episodes to target {row['episodes_to_target']} "
                       f"median {e['median']:.0f}{'+' if row['median_is_lower_bound'] else ''}"
                       f" | train s {row['train_seconds_to_target']['median']:.0f} | final "
-                      f"team {row['final_team_score']['median']:.2f}")
+                      f"team {row['final_team_score']['median']:.2f}"
+                      + (f" | min after crossing (x target) "
+                         f"{row['min_after_crossing_of_target']}"
+                         if "min_after_crossing_of_target" in row else ""))
             for k, r in t["ratios"].items():
                 print(f"   {size} {k}: {_fmt_ratio(r)} per seed "
                       f"{ {s: v['ratio'] for s, v in r['per_seed'].items()} }")
@@ -677,6 +720,22 @@ def _per_seed_ratio(r, seeds) -> str:
         return (("≤ " if v.get("upper_bound") else "≥ " if v.get("lower_bound") else "")
                 + f"{v['ratio']:.1f}")
     return " / ".join(one(r["per_seed"][s]) for s in seeds if s in r["per_seed"])
+
+
+def _per_seed_min_after_crossing(row, seeds) -> str:
+    """The lowest point after the crossing, × the target, per seed ("—": no crossing)."""
+    v = row.get("min_after_crossing_of_target", {})
+    return " / ".join("—" if v.get(s) is None else f"{v[s]:.2f}" for s in seeds
+                      if s in row["capped"])
+
+
+def _per_seed_search_learning(row, seeds) -> str:
+    """Episodes to target as the start search's + the learning's, per seed ("—": no
+    search; "+ —": not reached)."""
+    search, learning = row.get("search_episodes", {}), row.get("learning_episodes", {})
+    return " / ".join("—" if search.get(s) is None else f"{search[s]} + " + (
+        "—" if learning.get(s) is None else f"{learning[s]}") for s in seeds
+        if s in row["capped"])
 
 
 def _per_seed_drift(row, seeds) -> str:
@@ -721,20 +780,29 @@ def markdown(doc: dict) -> str:
             for size, t in res.items():
                 seeds = sorted({s for row in t["methods"].values()
                                 for s in row["episodes_to_target"]})
+                # issue 51's columns, only where its rule judged a run (older files: none)
+                held = any("min_after_crossing" in row for row in t["methods"].values())
+                split = any("search_episodes" in row for row in t["methods"].values())
+                extra = (" min after crossing (× target) per seed |" * held
+                         + " search + learning episodes per seed |" * split)
                 lines += ["", f"**{name}, {size}** (episodes to target per seed "
                           f"{' / '.join(seeds)}; ≥: capped, a lower bound)", "",
-                          "| method | episodes to target | median | training s to target "
+                          "| method | episodes to target | median |" + extra
+                          + " training s to target "
                           "(median) | final score (median) | final team score (median) | "
                           "ratio to " + entry["spec"]["roma"][0] + " (median) | ratio per "
                           "seed | old agents' worst drift per seed |",
-                          "|---|---|---|---|---|---|---|---|---|"]
+                          "|---|---|---|---|---|---|---|---|---|" + "---|" * (held + split)]
                 for m, row in t["methods"].items():
                     r = t["ratios"].get(f"{m}/{entry['spec']['roma'][0]}")
+                    cells = ((f" {_per_seed_min_after_crossing(row, seeds)} |" if held else "")
+                             + (f" {_per_seed_search_learning(row, seeds)} |" if split
+                                else ""))
                     lines.append(
                         f"| {LABELS.get(m, m)}{_same_as_label(row['same_as'])} | "
                         + " / ".join(_eps(row, s) for s in seeds if s in row["capped"])
                         + f" | {'≥ ' if row['median_is_lower_bound'] else ''}"
-                        f"{row['episodes_to_target_median']['median']:.0f} | "
+                        f"{row['episodes_to_target_median']['median']:.0f} |{cells} "
                         f"{row['train_seconds_to_target']['median']:.0f} | "
                         f"{row[key]['median']:.2f} | {row['final_team_score']['median']:.2f} | "
                         f"{_fmt_ratio(r) if r else '—'} | {_per_seed_ratio(r, seeds)} | "

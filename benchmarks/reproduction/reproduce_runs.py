@@ -8,10 +8,14 @@ Every run, every ``eval_every`` episodes, plays ``eval_episodes`` greedy episode
 seeds (`EVAL_SEED` …) and records the newcomer score and the team score. When a point
 reaches the target it is confirmed by ``confirm_episodes`` more episodes on other fixed
 seeds (`CONFIRM_SEED` …) at the same weights: the run's first confirmed crossing. The run
-goes on for ``hold_episodes`` more (and at least to ``min_episodes``), or to its cap, and
-measures its final figure on the confirming seeds. It **reaches** the target only if that
-final figure is also at the target (the crossing holds): then its "episodes to target" is
-the crossing; a crossing that does not hold counts as capped (``crossed_at`` keeps it).
+trains to the end of issue 51's window (`benchmarks.lib.hold_rule.window_end`: 1200
+episodes after the join, 200 after the crossing, or ``min_episodes``, whichever is latest;
+without a crossing its cap, and never less than 1200) and measures its final figure on the
+confirming seeds. It **reaches** the target only if the crossing holds over that window
+(`benchmarks.lib.hold_rule.judge_hold`: every point >= 0.9 x the target, the last point
+and the final figure >= the target): then its "episodes to target" is the crossing; a
+crossing that does not hold counts as capped (``crossed_at`` keeps it, ``hold_failure``
+says why).
 
 A join run from a pretrained model fixes the newcomer score's references (R_rand,
 R_scripted) at the join, before any training (`Measure.fix_references`), and every point
@@ -36,6 +40,15 @@ from benchmarks.lib.evaluation import (
     Measure,
     fh_config,
     team_sizes,
+)
+from benchmarks.lib.hold_rule import (
+    AFTER_CROSSING,
+    AFTER_JOIN,
+    FLOOR,
+    HOLD_RULE,
+    judge_hold,
+    search_split,
+    window_end,
 )
 from benchmarks.lib.metadata import git_info
 from benchmarks.lib.models import FH_2G2R, PP_3V1, PRETRAINED, model_config, model_file, pretrained
@@ -135,16 +148,29 @@ def newcomers_of(algo) -> list[str]:
 
 def run_to_target(algo, measure, key: str, target: float, cap: int, args, label: str,
                   min_episodes: int = 0, checkpoint: RunCheckpoint | None = None,
-                  loop: dict | None = None, hold_episodes: int = 0) -> dict:
-    """Trains, evaluating every ``eval_every`` episodes, until ``hold_episodes`` after a
-    confirmed point reached ``target`` (and ``min_episodes`` are done; past ``cap`` if
-    the crossing came late) or, without one, ``cap``; the target counts as reached only
-    if the final measure holds it. ``loop``: the state of a stopped
-    run to continue (`run_checkpoint.py`; or only the caller's own keys, kept with it),
-    saved with the algorithm on SIGTERM and every ``--checkpoint-minutes``."""
+                  loop: dict | None = None, hold_episodes: int = 0,
+                  hold_after_join: int = 0, hold_floor: float = FLOOR) -> dict:
+    """Trains, evaluating every ``eval_every`` episodes, to the end of the hold window
+    (`window_end`: ``hold_after_join`` after the start, ``hold_episodes`` after a confirmed
+    crossing — past ``cap`` if the crossing came late — or ``min_episodes``, whichever is
+    latest; without a crossing, ``cap``), then judges the run with `judge_hold` (issue 51's
+    rule, one function for every method). The reproduction's runs pass the rule's window
+    (`hold_args`: 1200 after the join, 200 after the crossing); a bare call's window is its
+    crossing + ``hold_episodes``. Crossings count only at or before ``cap``. ``loop``: the
+    state of a stopped run to continue (`run_checkpoint.py`; or only the caller's own
+    keys, kept with it), saved with the algorithm on SIGTERM and every
+    ``--checkpoint-minutes``; a stopped run saved under another hold rule is refused."""
+    given = loop or {}
+    if given.get("curve") and given.get("hold_rule") != HOLD_RULE:
+        raise ValueError(f"[{label}] the stopped run was saved under hold rule "
+                         f"{given.get('hold_rule') or 'before issue 51'}, not {HOLD_RULE}: "
+                         "its curve is not judged by a mix of rules; remove its checkpoint "
+                         "and run it again")
     loop = {"start": algo.dynamic_agents.episodes, "curve": [], "reached": None,
             "at_target": None, "train_seconds": 0.0, "seconds": 0.0, "next_eval": 0,
-            "resumed_at": [], **(loop or {})}
+            "resumed_at": [], "hold_rule": HOLD_RULE, **given}
+    window = {"after_join": hold_after_join, "after_crossing": hold_episodes,
+              "min_episodes": min_episodes, "cap": cap}
     # The code of each stretch: the start's, then each resume's (a run-checkpoint key
     # names no code version; None: a checkpoint saved before stretches were recorded).
     code = git_info()
@@ -161,7 +187,9 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
                      "phase": algo.dynamic_agents.phase,
                      "train_seconds": round(loop["train_seconds"], 1),
                      "seconds": round(time.perf_counter() - t0, 1)}
-            if loop["reached"] is None and point[key] >= target:
+            # The cap bounds where a crossing may come; its hold is checked in full even
+            # past the cap (a crossing at the cap would otherwise count unchecked).
+            if loop["reached"] is None and done <= cap and point[key] >= target:
                 confirm = measure(args.confirm_episodes, CONFIRM_SEED)
                 point["confirm"] = {k: confirm[k] for k in (key, "team_score")}
                 if confirm[key] >= target:
@@ -172,12 +200,7 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
                   + (f" confirmed {point['confirm'][key]:.3f}" if "confirm" in point else ""),
                   flush=True)
             loop["next_eval"] += args.eval_every
-            # The cap bounds where a crossing may come; its hold is checked in full even
-            # past the cap (a crossing at the cap would otherwise count unchecked).
-            if loop["reached"] is not None:
-                if done >= max(min_episodes, loop["reached"] + hold_episodes):
-                    break
-            elif done >= cap:
+            if done >= window_end(loop["reached"], **window):
                 break
         if checkpoint is not None and checkpoint.due():
             loop["seconds"] = time.perf_counter() - t0
@@ -188,12 +211,14 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
         algo.train()
         loop["train_seconds"] += time.perf_counter() - t
     final = measure(args.confirm_episodes, CONFIRM_SEED)
-    crossed = loop["reached"]
-    held = crossed is not None and final[key] >= target
-    reached, at_target = (crossed, loop["at_target"]) if held else (None, None)
-    return {"curve": curve, "target": target, "key": key, "cap": cap,
-            "episodes_to_target": reached, "capped": reached is None,
-            "crossed_at": crossed, "held": held, "hold_episodes": hold_episodes,
+    verdict = judge_hold(curve, key, target, final=final, floor=hold_floor, **window)
+    if verdict["crossed_at"] != loop["reached"]:       # one rule: the loop's and the judge's
+        raise RuntimeError(f"[{label}] crossing at {loop['reached']} in the loop, "
+                           f"{verdict['crossed_at']} by judge_hold")
+    reached = verdict["episodes_to_target"]
+    at_target = next((p for p in curve if p["episodes"] == reached), None)
+    return {"curve": curve, "target": target, "key": key, "cap": cap, **verdict,
+            "hold_episodes": hold_episodes,
             "train_seconds_to_target": at_target["train_seconds"] if reached is not None
             else None,
             "seconds_to_target": at_target["seconds"] if reached is not None else None,
@@ -201,6 +226,14 @@ def run_to_target(algo, measure, key: str, target: float, cap: int, args, label:
             "wall_seconds": round(time.perf_counter() - t0, 1), "final": final,
             **({"resumed_at_episodes": loop["resumed_at"], "code_per_stretch": loop["code"]}
                if loop["resumed_at"] else {})}
+
+
+def hold_args(args) -> dict:
+    """The hold window the reproduction's runs take (issue 51, docs/reproduction.md rule
+    3): ``--hold-after-join`` (1200) after the join or the start, ``--hold-episodes``
+    (200) after the crossing."""
+    return {"hold_after_join": getattr(args, "hold_after_join", AFTER_JOIN),
+            "hold_episodes": getattr(args, "hold_episodes", AFTER_CROSSING)}
 
 
 # ---------------------------------------------------------------------------- runs
@@ -256,6 +289,17 @@ def fine_tune_episodes(algo, hold_episodes: int) -> int:
     return cfg.few_shot_episodes + hold_episodes
 
 
+def join_min_episodes(algo, model: str | None, args) -> int:
+    """Episodes a join run trains at least, reached or not: ``--hold-after-join`` (1200;
+    every method, Few-Shot and scratch included, issue 51), a fine-tuning phase's end + the
+    hold (`fine_tune_episodes`) and ``--min-episodes`` (join_probes' diagnostics), whichever
+    is latest. Scratch has no join, so no phase (its config's mode is only the default)."""
+    hold = hold_args(args)
+    return max(hold["hold_after_join"],
+               0 if model is None else fine_tune_episodes(algo, hold["hold_episodes"]),
+               getattr(args, "min_episodes", 0) or 0)
+
+
 def join_overrides(method: str, args) -> dict:
     """The settings on top of the method's own: the sweep's pick, then --join-setting."""
     tuned = tuned_transfer(method) if method in TUNED else None
@@ -264,8 +308,12 @@ def join_overrides(method: str, args) -> dict:
 
 
 def join_run_key(method: str, size: str, seed: int, target: float, cap: int, args) -> str:
-    """The run's checkpoint name; the driver reads a stopped run's record under it."""
-    key = run_key("join", method, size, seed, target, cap)
+    """The run's checkpoint name; the driver reads a stopped run's record under it. It
+    names the hold rule and its window: a run stopped under another rule (or another
+    window) is never continued and judged under this one."""
+    hold = hold_args(args)
+    key = run_key("join", method, size, seed, target, cap) + \
+        f"_hold-{HOLD_RULE}-{hold['hold_after_join']}-{hold['hold_episodes']}"
     overrides = join_overrides(method, args)
     if overrides:                          # a stopped run continues only with its settings
         key += "_" + hashlib.sha256(json.dumps(overrides, sort_keys=True).encode()) \
@@ -305,15 +353,12 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             loop["references"] = references_at_join(algo, size, loop["newcomers"],
                                                     old_weights, args)
     newcomers = loop["newcomers"]
-    # --min-episodes (join_probes' diagnostics): train on past a phase's end regardless;
-    # scratch has no join, so no phase (its config's mode is only the default)
-    min_episodes = max(0 if model is None else fine_tune_episodes(algo, args.hold_episodes),
-                       getattr(args, "min_episodes", 0) or 0)
+    min_episodes = join_min_episodes(algo, model, args)
     try:
         out = run_to_target(algo, Measure(algo, size, newcomers, loop.get("references")),
                             "newcomer_score", target, cap, args,
                             f"{method} {size} seed {seed}", checkpoint=checkpoint, loop=loop,
-                            hold_episodes=args.hold_episodes, min_episodes=min_episodes)
+                            min_episodes=min_episodes, **hold_args(args))
         out["min_episodes"] = min_episodes
         out["references"] = loop.get("references")
         out["newcomers"] = newcomers
@@ -324,6 +369,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
             out["pretrained_model"] = loop["pretrained_model"]
         # The roster's events (the start search's choices and returns, phase changes).
         out["events"] = json.loads(json.dumps(algo.dynamic_agents.events, default=str))
+        # Episodes to target = the start search's + the learning after it (RoMA's runs).
+        out.update(search_split(out["events"], out["episodes_to_target"]))
         if model is not None and model.startswith("RoMA"):
             out["selectors"] = selectors(algo)
         if dynamic.get("adaptation_mode") == "few_shot":
@@ -351,8 +398,10 @@ def leave_run(method: str, seed: int, target: float, cap: int, args) -> dict:
         algo = scratch("2g1r", seed, args.num_envs, cap)
         min_episodes = 0
     try:
+        # The same hold rule, its window counted from the leave (scratch: its start).
         return run_to_target(algo, Measure(algo, "2g1r"), "team_score", target,
-                             cap, args, f"leave {method} seed {seed}", min_episodes)
+                             cap, args, f"leave {method} seed {seed}", min_episodes,
+                             **hold_args(args))
     finally:
         algo.stop()
 

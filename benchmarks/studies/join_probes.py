@@ -9,13 +9,19 @@
 
 Each probe is one join run of the reproduction harness (`reproduce_runs.join_run`:
 the same pretrained 2g2r model, the same measure with references fixed at the join, the
-same hold rule) with a variant's `dynamic_agents` settings on top. The target is the
-seed's old-agent level × 0.9, as in `reproduce.py`. Per run it records episodes to target
-(reached and held), the worst old-agent drift over the curve, the final scores and the
-start search's decisions. ``chosen_own_team`` is a *diagnostic* that reads the team labels
-(which the method never does): the share of newcomers whose chosen option is an old agent
-of their own team. Results are merged run by run into ``--out`` (resumable: a finished
-(variant, size, seed) is skipped; a stopped run continues from its run checkpoint).
+same hold rule: issue 51's, `benchmarks.lib.hold_rule.judge_hold`, every point from the
+crossing to 1200 episodes after the join or 200 after the crossing >= 0.9 × the target,
+the last >= the target) with a variant's `dynamic_agents` settings on top. The target is
+the seed's old-agent level × 0.9, as in `reproduce.py`. Per run it records episodes to
+target (reached and held), the lowest point after the crossing, why a crossing did not
+hold, episodes to target split into the start search's and the learning's, the worst
+old-agent drift over the curve, the final scores and the start search's decisions. A
+file holds rows of one hold rule: rows measured before issue 51 (``transfer_sweep.json``,
+``join_probes.json``, ``fine_tune_reveal.json``) take no new ones. ``chosen_own_team``
+is a *diagnostic* that reads the team labels (which the method never does): the share of
+newcomers whose chosen option is an old agent of their own team. Results are merged run
+by run into ``--out`` (resumable: a finished (variant, size, seed) is skipped; a stopped
+run continues from its run checkpoint).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import json
 from pathlib import Path
 
 from benchmarks.lib import RESULTS
+from benchmarks.lib.hold_rule import AFTER_JOIN, HOLD_RULE, search_split
 from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
@@ -198,6 +205,11 @@ def summarize(run: dict) -> dict:
                 "search": None})
     # a run stopped and continued: where, and the code of each stretch (`run_to_target`)
     out.update({k: run[k] for k in ("resumed_at_episodes", "code_per_stretch") if k in run})
+    # Issue 51's verdict as `run_to_target` took it (`hold_rule.judge_hold`; None for a
+    # run from before it), and episodes to target as search + learning (`search_split`).
+    out.update({k: run.get(k) for k in ("hold_rule", "min_after_crossing", "hold_failure",
+                                        "hold_window")})
+    out.update(search_split(run.get("events"), run["episodes_to_target"]))
     if run.get("min_episodes"):                  # trained on past the reveal (hidden variants)
         out["min_episodes"] = run["min_episodes"]
     if search is not None:
@@ -408,6 +420,16 @@ def plot_curves(doc: dict, path: Path) -> None:
     save(fig, path.with_name(path.stem + "_curves.png"), dpi=72)
 
 
+def other_rule_rows(path: Path) -> list[str]:
+    """The keys of ``path``'s rows judged under another hold rule than `HOLD_RULE` (or
+    before any was recorded): a file holds one rule's rows, so its picks never compare
+    runs judged differently."""
+    if not path.exists():
+        return []
+    runs = json.loads(path.read_text()).get("runs", {})
+    return sorted(k for k, row in runs.items() if row.get("hold_rule") != HOLD_RULE)
+
+
 def merge(path: Path, update) -> dict:
     """Read-merge-write under a lock (two probe processes may share ``path``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -457,7 +479,11 @@ def main(argv=None):
                         "old-agent level is measured on (40 before issue 30: too few to "
                         "tell a score at the target's edge, docs/reproduction.md rule 3)")
     p.add_argument("--confirm-episodes", type=int, default=200)
-    p.add_argument("--hold-episodes", type=int, default=200)
+    p.add_argument("--hold-episodes", type=int, default=200,
+                   help="the hold window runs at least this long after the crossing")
+    p.add_argument("--hold-after-join", type=int, default=AFTER_JOIN,
+                   help="... and at least this long after the join; every run trains to "
+                        "it (issue 51, docs/reproduction.md rule 3)")
     p.add_argument("--num-envs", type=int, default=4)
     p.add_argument("--checkpoint-minutes", type=float, default=10)
     p.add_argument("--min-episodes", type=int, default=0,
@@ -475,6 +501,10 @@ def main(argv=None):
         plot({**doc, "picks": picks(doc), "pick_over_sizes": pick_over_sizes(doc)},
              Path(args.out))
         return plot_curves(doc, Path(args.out))
+    older = [] if args.worker else other_rule_rows(Path(args.out))
+    if older:                              # before any read-merge-write of the file
+        p.error(f"{args.out} holds {len(older)} rows measured under another hold rule than "
+                f"{HOLD_RULE} (e.g. {older[0]}); write issue 51's runs to another --out")
     if "sweep" in args.variants:
         args.variants = [v for v in args.variants if v != "sweep"] + SWEEP
     if "finalists" in args.variants:       # of the methods whose SWEEP_SIZE sweep is whole
@@ -495,7 +525,8 @@ def main(argv=None):
         "--cap", args.cap, "--eval-every", args.eval_every, "--eval-episodes",
         args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
         args.hold_episodes, "--num-envs", args.num_envs, "--checkpoint-minutes",
-        args.checkpoint_minutes, "--min-episodes", args.min_episodes)]
+        args.checkpoint_minutes, "--min-episodes", args.min_episodes,
+        "--hold-after-join", args.hold_after_join)]
     out = Path(args.out)
     for seed in args.seeds:
         doc = merge(out, lambda d: None)
