@@ -503,6 +503,48 @@ def test_newcomer_embeddings_stay_in_the_old_agents_range(ray_session, bound):
         algo.stop()
 
 
+def _train_updates(algo, n):
+    module = local_learner(algo).module
+    updates = int(module[SHARED_MODULE_ID].critic_update_count)
+    while int(module[SHARED_MODULE_ID].critic_update_count) < updates + n:
+        algo.train()
+
+
+@pytest.mark.parametrize("radius", [0.05, None])
+def test_a_newcomer_stays_within_its_trust_radius_of_its_start(ray_session, tmp_path,
+                                                                radius):
+    """With ``few_shot_trust_radius`` every own parameter of a learning newcomer (online
+    and target) stays within the radius of where it started learning, at lr 1 (about 1
+    per Adam step), also after a restore; without it the same steps go far past it."""
+    from rllib_roma import RoMA
+    algo = config(few_shot_lr=1.0, few_shot_trust_radius=radius,
+                  init_search_total_episodes=0).build_algo()
+    try:
+        train_until_learning(algo)
+        (new,) = algo.add_agents("green")
+        _train_updates(algo, 1)                    # the search (none) is decided: learning
+        module = local_learner(algo).module
+        centre = {n: p.detach().clone() for n, p in module[new].named_parameters()}
+        _train_updates(algo, 6)
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+        restored = RoMA.from_checkpoint(path)
+        try:
+            _train_updates(restored, 6)
+            assert restored.dynamic_agents.phase == "few_shot"
+            after = dict(local_learner(restored).module[new].named_parameters())
+        finally:
+            restored.stop()
+    finally:
+        algo.stop()
+    moved = {n: float((after[n].detach() - c).abs().max()) for n, c in centre.items()}
+    assert any("embedding" in n for n in moved) and any("target." in n for n in moved)
+    if radius is None:
+        assert max(moved.values()) > 0.5, moved
+    else:
+        assert max(moved.values()) <= radius + 1e-6, moved
+        assert max(moved.values()) > radius / 2, moved           # it did learn, bounded
+
+
 @pytest.mark.parametrize("hide", [True, False])
 def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ray_session,
                                                                              hide):

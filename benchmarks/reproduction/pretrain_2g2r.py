@@ -40,9 +40,11 @@ from benchmarks.lib.workers import init_worker, set_env_defaults
 
 def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
              tag: str = "", algo_name: str = "RoMA", eval_every: int = 500,
-             env: str = "finding_home") -> dict:
+             env: str = "finding_home", dtype: str = "float32") -> dict:
     setting, env_config = SETTINGS[env]
     training = {"selector_lr": selector_lr} if selector_lr is not None else {}
+    if algo_name != "MAAC":           # MAAC has no token encoders to autocast
+        training["token_encoder_dtype"] = dtype
     algo = (model_config(algo_name).environment(env, env_config=dict(env_config))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
             .training(**training)
@@ -87,6 +89,10 @@ def main(argv=None):
                    help="finding_home: 2g2r models; predator_prey: 3v1 models (Table I)")
     p.add_argument("--eval-every", type=int, default=500,
                    help="episodes between greedy evaluations (20 episodes) of the curve")
+    p.add_argument("--token-encoder-dtype", default="float32",
+                   choices=["float32", "bfloat16", "auto"],
+                   help="pinned to float32 by default, so that a seed's model is the same "
+                   "on every CPU (\"auto\" is bfloat16 on one with native bf16)")
     args = p.parse_args(argv)
     set_env_defaults()
     import ray
@@ -97,13 +103,15 @@ def main(argv=None):
     path = RESULTS / f"pretrain_{setting}{name}{args.tag}.json"
     for seed in args.seeds:
         result = pretrain(seed, args.episodes, selector_lr=args.selector_lr, tag=args.tag,
-                          algo_name=args.algo, eval_every=args.eval_every, env=args.env)
+                          algo_name=args.algo, eval_every=args.eval_every, env=args.env,
+                          dtype=args.token_encoder_dtype)
         # Read-merge-write per seed: several processes may pretrain different seeds.
         out = json.loads(path.read_text()) if path.exists() else {}
         if out.get("episodes") != args.episodes:
             out = {"seeds": {}}
         out.update({**base_metadata(), "episodes": args.episodes, "algo": args.algo,
                     "selector_lr": args.selector_lr})
+        result["token_encoder_dtype"] = args.token_encoder_dtype
         out["seeds"][str(seed)] = result
         path.write_text(json.dumps(out, indent=1))
     ray.shutdown()

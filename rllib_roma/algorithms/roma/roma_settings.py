@@ -211,6 +211,11 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "at 1000 against -0.72 without, the old agents' worst drift 0.036 against 0.160) "
       "but reaches 3g3r seed 11 one evaluation later (200 against 152): worst-size "
       "median 176 against 152; 300 did not hold on 3g3r seed 11"),
+    S("few_shot_trust_radius", None, optional(number_above(0), "unbounded"),
+      "in a few-shot phase each learning agent's own parameters (ID embeddings, selector "
+      "logits; online and target) stay within this of where they stood when it started "
+      "learning (after its start search), per coordinate: the phase refines its start "
+      "and cannot walk away from it"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),

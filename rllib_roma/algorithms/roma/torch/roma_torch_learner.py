@@ -47,6 +47,8 @@ from rllib_roma.algorithms.roma.torch import learner_sync
 NETWORKS = ("policy", "critic")
 #: The learner state's entry of each learning agent's updates in a few-shot phase.
 PHASE_UPDATES = "few_shot_phase_updates"
+#: The learner state's entry of each learning agent's trust-region centre.
+TRUST_CENTRES = "few_shot_trust_centres"
 
 
 class RoMATorchLearner(RoMALearner, TorchLearner):
@@ -56,6 +58,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
     #: learner updates in the phase so far (``few_shot_lr_warmup_updates``; checkpointed).
     _phase_lr: float | None = None
     _phase_updates: dict[str, int] | None = None
+    #: ``few_shot_trust_radius``: each learning agent's own parameters as it started
+    #: learning, {agent: {parameter name: tensor}} (checkpointed).
+    _trust_centres: dict[str, dict[str, torch.Tensor]] | None = None
 
     # ------------------------------------------------------------------ several learners
     @override(TorchLearner)
@@ -176,7 +181,39 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
             else None
         self.bound_embeddings()
+        self._set_trust_centres(allowed)
         return self.hide_embeddings(allowed)
+
+    @torch.no_grad()
+    def _set_trust_centres(self, learning: set | None) -> None:
+        """Each agent that starts learning now is centred where it stands (after its start
+        search); one that stays in the learning set keeps its centre (a restore applies
+        the same set again)."""
+        if self.config.few_shot_trust_radius is None or not learning:
+            self._trust_centres = None
+            return
+        old = self._trust_centres or {}
+        self._trust_centres = {
+            a: old.get(a) or {n: p.detach().clone()
+                              for n, p in self.module[a].unwrapped().named_parameters()}
+            for a in sorted(learning)}
+
+    @torch.no_grad()
+    def keep_in_trust_region(self) -> None:
+        """``few_shot_trust_radius``: every own parameter of a learning agent (ID
+        embeddings, selector logits; online and target) := clamped into its centre ±
+        the radius, per coordinate. Adam steps each coordinate by about the lr whatever
+        the gradient's size, so without a bound the phase can walk a good start far away
+        on a noisy (e.g. bfloat16-rounded) gradient sign."""
+        radius = self.config.few_shot_trust_radius
+        if not self._trust_centres or radius is None:
+            return
+        for agent, centre in self._trust_centres.items():
+            for name, p in self.module[agent].unwrapped().named_parameters():
+                c = centre.get(name)
+                if c is not None:
+                    c = c.to(p.device)
+                    p.copy_(torch.maximum(torch.minimum(p, c + radius), c - radius))
 
     def _set_agent_rates(self) -> None:
         """Every agent module's optimizer rates: the phase's lr for its learning agents,
@@ -217,6 +254,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         state = super().get_state(components, not_components=not_components, **kwargs)
         if self._check_component(PHASE_UPDATES, components, not_components):
             state[PHASE_UPDATES] = dict(self._phase_updates or {})
+        if self._check_component(TRUST_CENTRES, components, not_components):
+            state[TRUST_CENTRES] = {a: {n: t.cpu().numpy() for n, t in c.items()}
+                                    for a, c in (self._trust_centres or {}).items()}
         return state
 
     @override(TorchLearner)
@@ -224,6 +264,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         super().set_state(state)
         if PHASE_UPDATES in state:
             self._phase_updates = dict(state[PHASE_UPDATES])
+        if state.get(TRUST_CENTRES):
+            self._trust_centres = {a: {n: torch.as_tensor(t) for n, t in c.items()}
+                                   for a, c in state[TRUST_CENTRES].items()}
 
     @torch.no_grad()
     def bound_embeddings(self) -> None:
@@ -519,6 +562,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             self.update_targets(self.config.tau)
         self._count_phase_update()
         self.bound_embeddings()
+        self.keep_in_trust_region()
 
     @torch.no_grad()
     def update_targets(self, tau: float) -> None:
