@@ -353,3 +353,20 @@ def test_join_probes_adds_no_row_to_a_file_of_another_hold_rule(tmp_path, capsys
         "parallel/3g3r/10": {"seed": 10, "hold_rule": "issue51"}}}))
     assert join_probes.other_rule_rows(path) == []
     assert join_probes.other_rule_rows(tmp_path / "new.json") == []
+
+
+def test_a_run_in_bfloat16_is_its_own_run_and_maac_has_no_dtype():
+    """``--token-encoder-dtype``: a bfloat16 run never continues a float32 one's checkpoint
+    (float32's key is the one runs had before the option), and MAAC, which has no token
+    encoders, gets no dtype setting at all."""
+    from benchmarks.lib.models import dtype_training
+
+    def key(dtype):
+        return reproduce_runs.join_run_key("few_shot", "3g3r", 0, 0.6, 3000, SimpleNamespace(
+            join_setting=None, token_encoder_dtype=dtype, **HOLD))
+
+    assert key("float32") == key(None)
+    assert key("bfloat16") != key("float32") and key("bfloat16").endswith("_bfloat16")
+    assert dtype_training("RoMA", "bfloat16") == {"token_encoder_dtype": "bfloat16"}
+    assert dtype_training("MAAC", "bfloat16") == {}
+    assert dtype_training("RoMA", None) == {}

@@ -70,6 +70,20 @@ def pretrained(model: str, seed: int, num_envs: int, dynamic: dict,
     return algo
 
 
+#: What ``--token-encoder-dtype`` may name: the join runs' compute dtype of the token
+#: encoders (float32 by default, the same numbers on every CPU; "auto" is bfloat16 on a
+#: CPU with native bfloat16).
+TOKEN_ENCODER_DTYPES = ("float32", "bfloat16", "auto")
+
+
+def dtype_training(model: str | None, dtype: str | None) -> dict:
+    """The training setting that runs ``model`` at ``dtype`` ({} for MAAC, whose networks
+    have no token encoders, and for None: the config's default)."""
+    if dtype is None or model == "MAAC":
+        return {}
+    return {"token_encoder_dtype": dtype}
+
+
 def parameters_sha256(weights: dict) -> str:
     """A hash of a weights dump's arrays only (module, name, dtype, shape, bytes; in sorted
     order): the file's own hash also covers the module state's flags and counters, so a

@@ -43,6 +43,7 @@ from benchmarks.lib import REPO, RESULTS
 from benchmarks.lib.hold_rule import AFTER_JOIN, HOLD_RULE
 from benchmarks.lib.markdown import has_block, replace_block
 from benchmarks.lib.metadata import base_metadata, git_info
+from benchmarks.lib.models import TOKEN_ENCODER_DTYPES
 from benchmarks.lib.workers import (
     add_worker_args,
     init_worker,
@@ -198,6 +199,7 @@ class Driver:
             "--confirm-episodes", args.confirm_episodes, "--num-envs", args.num_envs,
             "--hold-episodes", args.hold_episodes,
             "--hold-after-join", getattr(args, "hold_after_join", AFTER_JOIN),
+            "--token-encoder-dtype", getattr(args, "token_encoder_dtype", "float32"),
             "--leave-min-episodes", args.leave_min_episodes,
             "--checkpoint-minutes", args.checkpoint_minutes,
             "--pp-stages", *args.pp_stages,
@@ -206,7 +208,9 @@ class Driver:
             "eval_every", "eval_episodes", "confirm_episodes", "hold_episodes", "num_envs",
             "roma_cap", "join_setting",
             "min_cap", "leave_min_episodes", "pp_stages")}
-        self.settings.update(hold_rule=HOLD_RULE,
+        self.settings.update(token_encoder_dtype=getattr(args, "token_encoder_dtype",
+                                                         "float32"),
+                             hold_rule=HOLD_RULE,
                              hold_after_join=getattr(args, "hold_after_join", AFTER_JOIN))
         old = self.doc.get("settings")
         if old and old.get("hold_rule") != HOLD_RULE:
@@ -449,6 +453,9 @@ def main(argv=None):
                         "paper's 10k / 50k / 100k, scaled by our pretraining: 6000 vs 300k "
                         "episodes gives 200 / 1000 / 2000)")
     p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--token-encoder-dtype", default="float32", choices=TOKEN_ENCODER_DTYPES,
+                   help="the join runs' token encoders (MAAC has none; the targets are "
+                        "always measured in float32)")
     p.add_argument("--checkpoint-minutes", type=float, default=30,
                    help="a join run saves itself this often (and on SIGTERM) and a later "
                         "command continues it (benchmarks/reproduction/run_checkpoint.py); "

@@ -51,7 +51,15 @@ from benchmarks.lib.hold_rule import (
     window_end,
 )
 from benchmarks.lib.metadata import git_info
-from benchmarks.lib.models import FH_2G2R, PP_3V1, PRETRAINED, model_config, model_file, pretrained
+from benchmarks.lib.models import (
+    FH_2G2R,
+    PP_3V1,
+    PRETRAINED,
+    dtype_training,
+    model_config,
+    model_file,
+    pretrained,
+)
 from benchmarks.lib.probes import frozen_digest, selectors
 from benchmarks.reproduction.run_checkpoint import STOPPED_RC, RunCheckpoint, run_key
 from benchmarks.reproduction.tuned_transfer import TUNED, tuned_transfer
@@ -240,7 +248,9 @@ def hold_args(args) -> dict:
 def old_agent_level(seed: int, args) -> dict:
     """The seed's 2g2r RoMA model on the newcomer measure, with two of its own agents
     (green_0, red_0) switched: the level a newcomer should reach."""
-    algo = pretrained("RoMA", seed, args.num_envs, {})
+    # float32 whatever the runs' dtype: a target is fixed before any method acts
+    algo = pretrained("RoMA", seed, args.num_envs, {}, training=dtype_training("RoMA",
+                                                                               "float32"))
     try:
         measure = Measure(algo, "2g2r", ["green_0", "red_0"])
         return {"eval": measure(args.confirm_episodes, EVAL_SEED),
@@ -307,6 +317,21 @@ def join_overrides(method: str, args) -> dict:
             **join_settings(method, getattr(args, "join_setting", None))}
 
 
+def resolved_dtype(algo, model) -> str | None:
+    """What the run's token encoders computed in ("auto" resolved on this CPU)."""
+    if model == "MAAC":
+        return None
+    from rllib_roma.algorithms.roma.torch.precision import uses_bfloat16
+
+    return "bfloat16" if uses_bfloat16(algo.config.token_encoder_dtype, "cpu") else "float32"
+
+
+def run_dtype(args) -> str | None:
+    """The join runs' ``token_encoder_dtype`` (``--token-encoder-dtype``; None: the
+    config's default, as before the option)."""
+    return getattr(args, "token_encoder_dtype", None)
+
+
 def join_run_key(method: str, size: str, seed: int, target: float, cap: int, args) -> str:
     """The run's checkpoint name; the driver reads a stopped run's record under it. It
     names the hold rule and its window: a run stopped under another rule (or another
@@ -315,6 +340,8 @@ def join_run_key(method: str, size: str, seed: int, target: float, cap: int, arg
     key = run_key("join", method, size, seed, target, cap) + \
         f"_hold-{HOLD_RULE}-{hold['hold_after_join']}-{hold['hold_episodes']}"
     overrides = join_overrides(method, args)
+    if run_dtype(args) not in (None, "float32"):   # a stopped run continues in its dtype
+        key += f"_{run_dtype(args)}"
     if overrides:                          # a stopped run continues only with its settings
         key += "_" + hashlib.sha256(json.dumps(overrides, sort_keys=True).encode()) \
             .hexdigest()[:12]
@@ -342,7 +369,8 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
                     and "few_shot_episodes" not in overrides:
                 dynamic = {**dynamic, "few_shot_episodes": cap}
             algo = pretrained(model, seed, args.num_envs, dynamic,
-                              training={"checkpoint_replay": True})
+                              training={"checkpoint_replay": True,
+                                        **dtype_training(model, run_dtype(args))})
             before = frozen_digest(algo, ())
             old_weights = module_states(algo)
             algo.add_agents("green", g - FH_2G2R["num_green"])
@@ -363,6 +391,9 @@ def join_run(method: str, size: str, seed: int, target: float, cap: int, args) -
         out["references"] = loop.get("references")
         out["newcomers"] = newcomers
         out["join_settings"] = overrides
+        out["token_encoder_dtype"] = None if model == "MAAC" else \
+            algo.config.token_encoder_dtype
+        out["token_encoder_dtype_resolved"] = resolved_dtype(algo, model)
         if tuned:
             out["tuned_transfer"] = tuned
         if loop.get("pretrained_model"):

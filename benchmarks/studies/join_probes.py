@@ -34,6 +34,7 @@ from pathlib import Path
 from benchmarks.lib import RESULTS
 from benchmarks.lib.hold_rule import AFTER_JOIN, HOLD_RULE, search_split
 from benchmarks.lib.metadata import base_metadata
+from benchmarks.lib.models import TOKEN_ENCODER_DTYPES
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
 
 HIDDEN = {"hide_newcomer_embedding": True}
@@ -120,6 +121,18 @@ VARIANTS = {
                                            "few_shot_lr": 3e-2}),
     "parallel_bound_lr1e-3": ("few_shot", {"newcomer_embedding_bound": "old_agents_range",
                                            "few_shot_lr": 1e-3}),
+    # Issue 51's levers that keep the start (item 3), judged by its hold rule to 1200
+    # episodes after the join, on today's search and hidden embeddings: the phase lr
+    # (today's 1, and smaller: Adam steps each coordinate by about the lr, the old agents'
+    # embeddings sit ~2 apart), its decay, and a trust region around the start.
+    **{f"hold_lr{_n}_full2": ("few_shot", {**HIDDEN, "few_shot_lr": _lr,
+                                           "few_shot_lr_full_up_to": 2})
+       for _n, _lr in (("1", 1.0), ("1e-1", 0.1), ("3e-2", 0.03), ("1e-2", 0.01))},
+    "hold_lr1_full2_hl100": ("few_shot", {**HIDDEN, **LR1_FULL2,
+                                          "few_shot_lr_half_life_updates": 100}),
+    **{f"hold_lr1_full2_trust{_r}": ("few_shot", {**HIDDEN, **LR1_FULL2,
+                                                  "few_shot_trust_radius": _r})
+       for _r in (0.25, 0.1)},
 }
 #: RoMA's variants ran on v0.4's phase lr where they name none (1e-2, not shared out);
 #: pinned, since the sweep moved those defaults.
@@ -485,6 +498,9 @@ def main(argv=None):
                    help="... and at least this long after the join; every run trains to "
                         "it (issue 51, docs/reproduction.md rule 3)")
     p.add_argument("--num-envs", type=int, default=4)
+    p.add_argument("--token-encoder-dtype", default="float32", choices=TOKEN_ENCODER_DTYPES,
+                   help="the join runs' token encoders (the targets are always measured "
+                        "in float32)")
     p.add_argument("--checkpoint-minutes", type=float, default=10)
     p.add_argument("--min-episodes", type=int, default=0,
                    help="every run trains at least this long, reached or not (a "
@@ -526,7 +542,8 @@ def main(argv=None):
         args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
         args.hold_episodes, "--num-envs", args.num_envs, "--checkpoint-minutes",
         args.checkpoint_minutes, "--min-episodes", args.min_episodes,
-        "--hold-after-join", args.hold_after_join)]
+        "--hold-after-join", args.hold_after_join,
+        "--token-encoder-dtype", args.token_encoder_dtype)]
     out = Path(args.out)
     for seed in args.seeds:
         doc = merge(out, lambda d: None)
