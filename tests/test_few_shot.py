@@ -419,28 +419,49 @@ def test_bad_selector_lr():
 LEARN_ENV = {"num_green": 3, "num_red": 1, "capacity": {"green": 3, "red": 2}}
 
 
-def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
+#: Learning iterations after the search, and where the newcomer is scored: lr 1 without a
+#: trust region held its start at 3 and 10 and fell by 30 (float32 seed 0: 0.96 -> 0.37).
+HOLD_POINTS = (10, 20, 30)
+
+
+def _learn_config(dtype: str, seed: int):
+    return (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+            .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
+                      num_steps_sampled_before_learning_starts=500,
+                      token_encoder_dtype=dtype, **CLONABLE)
+            .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
+                            init_search_total_episodes=60)
+            .debugging(seed=seed))
+
+
+def _cloned_team(seed: int) -> dict:
+    """The competent old team, cloned in float32 whatever dtype the join runs in: cloned
+    under bfloat16 autocast the red policy came out weaker (red_0's copy scored 0.44 /
+    0.49 against 0.96 at seed 0), which is the fixture, not the join."""
+    teacher = _learn_config("float32", seed).build_algo()
+    try:
+        clone_scripted_policy(teacher, LEARN_ENV)
+        return teacher.learner_group.get_state(
+            components="learner/rl_module")["learner"]["rl_module"]
+    finally:
+        teacher.stop()
+
+
+@pytest.mark.parametrize("dtype,seed", [("float32", 0), ("bfloat16", 0), ("bfloat16", 1),
+                                        ("bfloat16", 2)])
+def test_few_shot_raises_the_newcomer_and_keeps_its_start(ray_session, dtype, seed):
     """A red newcomer joins a competent 3g1r team (behaviour-cloned, see
     `clone_scripted_policy`) with the default start, the mean of all four agents: it does
-    not know its type, and that mean is mostly green (with 2g1r the mean's behaviour
-    depended on the clone: red-like in some seeds). Its few-shot phase (the search in real
-    training episodes, then a few updates of its own parameters) raises its newcomer
-    score, while every other weight stays bitwise frozen."""
-    config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
-              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              # float32 named, not "auto": on a CPU with native bfloat16 (avx512_bf16)
-              # "auto" runs the token encoders in bf16, and there this newcomer ended at
-              # 0.01 / -0.87 / 0.82 (seeds 0 / 1 / 2) against 0.96 / 1.09 / 0.93 in
-              # float32: a known limit (CHANGELOG), not what this test measures.
-              .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
-                        num_steps_sampled_before_learning_starts=500,
-                        token_encoder_dtype="float32", **CLONABLE)
-              .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              init_search_total_episodes=60)
-              .debugging(seed=0))
-    algo = config.build_algo()
+    not know its type, and that mean is mostly green. Its few-shot phase (the search in
+    real training episodes, then updates of its own parameters) raises its newcomer score
+    and, with the defaults, keeps what the search found for 30 iterations (never 0.1
+    below it), under float32 and forced bfloat16 (the same numerics on any CPU), while
+    every other weight stays bitwise frozen."""
+    weights = _cloned_team(seed)
+    algo = _learn_config(dtype, seed).build_algo()
     try:
-        clone_scripted_policy(algo, LEARN_ENV)
+        algo.load_module_weights(weights)
         m = local_learner(algo).module
         (new,) = algo.add_agents("red")
         frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
@@ -451,23 +472,25 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
             return evaluation.newcomer_score(m, "finding_home", env_config, [new],
                                              episodes=20)["score"]
 
-        start = score()
+        at_join = score()
         while algo.dynamic_agents.search is not None:
             algo.train()
         (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
         chosen = own_parameters(m, new)
-        for _ in range(3):                                  # its own updates begin
+        decided = score()
+        scores = []
+        for i in range(1, HOLD_POINTS[-1] + 1):
             algo.train()
-        end = score()
+            if i in HOLD_POINTS:
+                scores.append(score())
     finally:
         algo.stop()
     assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
     assert any(not torch.equal(p, chosen[n]) for n, p in own_parameters(m, new).items())
     assert event["chosen"][new] == "red_0", event         # its own type, found by return
-    # Measured (seeds 0 / 1 / 2, one torch thread): starts -1.36 / -1.49 / -0.80, ends
-    # 0.96 / 1.09 / 0.93; the search chose red_0 in each.
-    assert end > start + 0.3, (start, end)
-    assert end > 0.6, (start, end)
+    summary = (at_join, decided, scores)
+    assert scores[-1] > at_join + 0.3 and scores[-1] > 0.6, summary
+    assert min(scores) >= decided - 0.1, summary          # the join holds its start
 
 
 @pytest.mark.parametrize("bound", ["old_agents_range", "none"])

@@ -133,6 +133,14 @@ VARIANTS = {
     **{f"hold_lr1_full2_trust{_r}": ("few_shot", {**HIDDEN, **LR1_FULL2,
                                                   "few_shot_trust_radius": _r})
        for _r in (0.25, 0.1)},
+    # at lr 1 a trust region is bang-bang: Adam's first step puts every coordinate on the
+    # box's edge (the 3g1r probes sat on a corner from the 3rd iteration on); an lr about
+    # a tenth of the radius follows the gradient inside it. Defined after the probes and
+    # the first 3g3r seed-10 runs of the variants above, before any run of these.
+    **{f"hold_lr{_n}_full2_trust{_r}": ("few_shot", {
+        **HIDDEN, "few_shot_lr": _lr, "few_shot_lr_full_up_to": 2,
+        "few_shot_trust_radius": _r}) for _n, _lr, _r in (("3e-2", 0.03, 0.25),
+                                                          ("1e-1", 0.1, 0.5))},
 }
 #: RoMA's variants ran on v0.4's phase lr where they name none (1e-2, not shared out);
 #: pinned, since the sweep moved those defaults.
