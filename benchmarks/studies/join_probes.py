@@ -564,14 +564,17 @@ def main(argv=None):
         target = doc["targets"][str(seed)]["join_target"]
         for size in args.sizes:
             for variant in args.variants:
-                key = f"{variant}/{size}/{seed}"
+                key = f"{variant}/{size}/{seed}" + (
+                    "" if args.token_encoder_dtype == "float32"
+                    else f"/{args.token_encoder_dtype}")
                 if key in merge(out, lambda d: None)["runs"]:
                     continue
                 method, settings = VARIANTS[variant]
                 run = run_worker(__spec__.name, "probe", f"join:{variant}", size, seed,
                                  [*common, "--target", repr(target)])
                 row = {"variant": variant, "method": method, "settings": settings,
-                       "size": size,
+                       "size": size, "token_encoder_dtype": run.get(
+                           "token_encoder_dtype_resolved"),
                        "seed": seed, **summarize(run),
                        "curve": [{k: pt.get(k) for k in ("episodes", "newcomer_score",
                                                          "team_score", "old_agents_drift")}
