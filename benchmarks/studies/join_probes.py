@@ -141,6 +141,13 @@ VARIANTS = {
         **HIDDEN, "few_shot_lr": _lr, "few_shot_lr_full_up_to": 2,
         "few_shot_trust_radius": _r}) for _n, _lr, _r in (("3e-2", 0.03, 0.25),
                                                           ("1e-1", 0.1, 0.5))},
+    # half-life 100 held on seed 10 but left the 3g1r fixture's start (0.96 -> 0.60 at
+    # 30 iterations); with a radius of 1 there it went 0.96 -> 1.06 / 1.07 / 1.03. Room
+    # to improve (radius 0.5 was too tight on seed 10), and the decay, in one. Defined
+    # after those runs, before any run of it.
+    "hold_lr1_full2_hl100_trust1": ("few_shot", {**HIDDEN, **LR1_FULL2,
+                                                 "few_shot_lr_half_life_updates": 100,
+                                                 "few_shot_trust_radius": 1.0}),
 }
 #: RoMA's variants ran on v0.4's phase lr where they name none (1e-2, not shared out);
 #: pinned, since the sweep moved those defaults.
