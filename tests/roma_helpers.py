@@ -158,6 +158,71 @@ def clone_scripted_policy(algo, env_config, rounds=2, episodes=20, steps=300, lr
     return loss.item()
 
 
+#: The few-shot learning tests' join: a red newcomer into a behaviour-cloned 3g1r team.
+RED_JOIN_ENV = {"num_green": 3, "num_red": 1, "capacity": {"green": 3, "red": 2}}
+
+
+def red_join_config(dtype: str, seed: int, **dynamic):
+    return (RoMAConfig().environment("finding_home", env_config=RED_JOIN_ENV)
+            .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
+            .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
+                      num_steps_sampled_before_learning_starts=500,
+                      token_encoder_dtype=dtype, **CLONABLE)
+            .dynamic_agents(**{"adaptation_mode": "few_shot", "few_shot_episodes": 10_000,
+                               "init_search_total_episodes": 60, **dynamic})
+            .debugging(seed=seed))
+
+
+def red_join(dtype: str, seed: int, points, **dynamic) -> dict:
+    """The red newcomer's join, under ``dtype``, with ``dynamic`` settings on top: its
+    newcomer score (20 fixed-seed episodes) at the join, at the start search's decision
+    and after each of ``points`` learning iterations, and what stayed frozen. The old
+    team is cloned in float32 whatever the join's dtype: cloned under bfloat16 autocast
+    its red policy came out weaker (red_0's copy scored 0.44-0.49 against 0.96, seed 0),
+    which is the fixture, not the join."""
+    from rllib_roma.evaluation import newcomer_score
+
+    teacher = red_join_config("float32", seed, **dynamic).build_algo()
+    try:
+        clone_scripted_policy(teacher, RED_JOIN_ENV)
+        weights = teacher.learner_group.get_state(
+            components="learner/rl_module")["learner"]["rl_module"]
+    finally:
+        teacher.stop()
+    algo = red_join_config(dtype, seed, **dynamic).build_algo()
+    try:
+        algo.load_module_weights(weights)
+        m = local_learner(algo).module
+        (new,) = algo.add_agents("red")
+        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
+                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
+        env_config = {**RED_JOIN_ENV, "members": algo.dynamic_agents.members}
+
+        def score():
+            return newcomer_score(m, "finding_home", env_config, [new], episodes=20)["score"]
+
+        out = {"at_join": score()}
+        while algo.dynamic_agents.search is not None:
+            algo.train()
+        out["chosen"] = [e["chosen"] for e in algo.dynamic_agents.events
+                         if e["event"] == "init_search"]
+        decided = {n: p.detach().clone() for n, p in m[new].named_parameters()}
+        out["decided"], out["after"], done = score(), {}, 0
+        for point in points:
+            while done < point:
+                algo.train()
+                done += 1
+            out["after"][point] = score()
+    finally:
+        algo.stop()
+    out["frozen_unchanged"] = all(torch.equal(t, m[mid].state_dict()[n])
+                                  for (mid, n), t in frozen.items())
+    out["own_moved"] = any(not torch.equal(p, decided[n])
+                           for n, p in m[new].named_parameters())
+    out["newcomer"] = new
+    return out
+
+
 def snapshot(lrn):
     """Every parameter and buffer of every module, and every optimizer's state."""
     params = {(mid, n): t.detach().clone() for mid in lrn.module.keys()

@@ -9,7 +9,7 @@ import pytest
 import torch
 from rllib_roma.envs import FindingHomeEnv
 from rllib_roma.envs.base import _DIRECTIONS
-from roma_helpers import CLONABLE, TINY, clone_scripted_policy, local_learner, train_until_learning
+from roma_helpers import TINY, local_learner, red_join, train_until_learning
 
 import rllib_roma.evaluation as evaluation
 from rllib_roma import SHARED_MODULE_ID, RoMAConfig
@@ -416,89 +416,24 @@ def test_bad_selector_lr():
 
 
 # ---------------------------------------------------------------------------- learning
-LEARN_ENV = {"num_green": 3, "num_red": 1, "capacity": {"green": 3, "red": 2}}
+def _assert_learned(run: dict, end: float) -> None:
+    assert run["frozen_unchanged"]                        # every other weight, bitwise
+    assert run["own_moved"]                               # its own parameters trained
+    assert run["chosen"] == [{run["newcomer"]: "red_0"}], run   # its type, by return
+    assert end > run["at_join"] + 0.3 and end > 0.6, run
 
 
 def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
-    """A red newcomer joins a competent 3g1r team (behaviour-cloned, see
-    `clone_scripted_policy`) with the default start, the mean of all four agents: it does
-    not know its type, and that mean is mostly green (with 2g1r the mean's behaviour
-    depended on the clone: red-like in some seeds). Its few-shot phase (the search in real
-    training episodes, then a few updates of its own parameters) raises its newcomer
-    score, while every other weight stays bitwise frozen."""
-    config = (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
-              .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-              # float32 named, not "auto": under bf16 this newcomer ended at 0.01 /
-              # -0.87 / 0.82 (seeds 0 / 1 / 2) against 0.96 / 1.09 / 0.93. Measured
-              # since (issue 51): the clone below, run under bf16, makes a weaker red
-              # (red_0's copy 0.44-0.49 against 0.96), and lr 1's steps wreck a good
-              # start in either dtype within 30 iterations: the join test below tracks
-              # that (a strict xfail until a lever keeps the start by default).
-              .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
-                        num_steps_sampled_before_learning_starts=500,
-                        token_encoder_dtype="float32", **CLONABLE)
-              .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                              init_search_total_episodes=60)
-              .debugging(seed=0))
-    algo = config.build_algo()
-    try:
-        clone_scripted_policy(algo, LEARN_ENV)
-        m = local_learner(algo).module
-        (new,) = algo.add_agents("red")
-        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
-                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
-        env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
-
-        def score():
-            return evaluation.newcomer_score(m, "finding_home", env_config, [new],
-                                             episodes=20)["score"]
-
-        start = score()
-        while algo.dynamic_agents.search is not None:
-            algo.train()
-        (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
-        chosen = own_parameters(m, new)
-        for _ in range(3):                                  # its own updates begin
-            algo.train()
-        end = score()
-    finally:
-        algo.stop()
-    assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
-    assert any(not torch.equal(p, chosen[n]) for n, p in own_parameters(m, new).items())
-    assert event["chosen"][new] == "red_0", event         # its own type, found by return
-    # Measured (seeds 0 / 1 / 2, one torch thread): starts -1.36 / -1.49 / -0.80, ends
-    # 0.96 / 1.09 / 0.93; the search chose red_0 in each.
-    assert end > start + 0.3, (start, end)
-    assert end > 0.6, (start, end)
-
-
-#: Learning iterations after the search, and where the newcomer is scored: lr 1 without a
-#: trust region held its start at 3 and 10 and fell by 30 (float32 seed 0: 0.96 -> 0.37).
-HOLD_POINTS = (10, 20, 30)
-
-
-def _learn_config(dtype: str, seed: int):
-    return (RoMAConfig().environment("finding_home", env_config=LEARN_ENV)
-            .env_runners(num_env_runners=0, num_envs_per_env_runner=4)
-            .training(exploration_initial_epsilon=0.05, train_batch_size_per_learner=256,
-                      num_steps_sampled_before_learning_starts=500,
-                      token_encoder_dtype=dtype, **CLONABLE)
-            .dynamic_agents(adaptation_mode="few_shot", few_shot_episodes=10_000,
-                            init_search_total_episodes=60)
-            .debugging(seed=seed))
-
-
-def _cloned_team(seed: int) -> dict:
-    """The competent old team, cloned in float32 whatever dtype the join runs in: cloned
-    under bfloat16 autocast the red policy came out weaker (red_0's copy scored 0.44 /
-    0.49 against 0.96 at seed 0), which is the fixture, not the join."""
-    teacher = _learn_config("float32", seed).build_algo()
-    try:
-        clone_scripted_policy(teacher, LEARN_ENV)
-        return teacher.learner_group.get_state(
-            components="learner/rl_module")["learner"]["rl_module"]
-    finally:
-        teacher.stop()
+    """A red newcomer joins a competent 3g1r team (behaviour-cloned, `red_join`) with the
+    default start, the mean of all four agents: it does not know its type, and that mean
+    is mostly green. Its few-shot phase (the search in real training episodes, then a few
+    updates of its own parameters) raises its newcomer score, while every other weight
+    stays bitwise frozen. float32 named, not "auto": the bfloat16 case is the join-hold
+    test's below (under bf16 this test once read 0.01 / -0.87 / 0.82 against 0.96 /
+    1.09 / 0.93, seeds 0 / 1 / 2: its team, cloned under bf16, was weaker, and lr 1 is
+    chaotic in either dtype; docs/results.md, "Joins that hold")."""
+    run = red_join("float32", 0, (3,))
+    _assert_learned(run, run["after"][3])
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
@@ -508,46 +443,12 @@ def _cloned_team(seed: int) -> dict:
     "must remove this mark"))
 @pytest.mark.parametrize("dtype,seed", [("bfloat16", 0)])
 def test_few_shot_keeps_the_start_its_search_found(ray_session, dtype, seed):
-    """A red newcomer joins a competent 3g1r team (behaviour-cloned, see
-    `clone_scripted_policy`) with the default start, the mean of all four agents: it does
-    not know its type, and that mean is mostly green. Its few-shot phase (the search in
-    real training episodes, then updates of its own parameters) raises its newcomer score
-    and, with the defaults, keeps what the search found for 30 iterations (never 0.1
-    below it), under float32 and forced bfloat16 (the same numerics on any CPU), while
-    every other weight stays bitwise frozen."""
-    weights = _cloned_team(seed)
-    algo = _learn_config(dtype, seed).build_algo()
-    try:
-        algo.load_module_weights(weights)
-        m = local_learner(algo).module
-        (new,) = algo.add_agents("red")
-        frozen = {(mid, n): t.clone() for mid in m.keys() if mid != new
-                  for n, t in m[mid].state_dict().items() if n != "critic_update_count"}
-        env_config = {**LEARN_ENV, "members": algo.dynamic_agents.members}
-
-        def score():
-            return evaluation.newcomer_score(m, "finding_home", env_config, [new],
-                                             episodes=20)["score"]
-
-        at_join = score()
-        while algo.dynamic_agents.search is not None:
-            algo.train()
-        (event,) = [e for e in algo.dynamic_agents.events if e["event"] == "init_search"]
-        chosen = own_parameters(m, new)
-        decided = score()
-        scores = []
-        for i in range(1, HOLD_POINTS[-1] + 1):
-            algo.train()
-            if i in HOLD_POINTS:
-                scores.append(score())
-    finally:
-        algo.stop()
-    assert all(torch.equal(t, m[mid].state_dict()[n]) for (mid, n), t in frozen.items())
-    assert any(not torch.equal(p, chosen[n]) for n, p in own_parameters(m, new).items())
-    assert event["chosen"][new] == "red_0", event         # its own type, found by return
-    summary = (at_join, decided, scores)
-    assert scores[-1] > at_join + 0.3 and scores[-1] > 0.6, summary
-    assert min(scores) >= decided - 0.1, summary          # the join holds its start
+    """The same join: with the defaults, its learning keeps what the search found for 30
+    iterations (never 0.1 below it) and ends above where it joined, under forced
+    bfloat16 (the same numerics on any CPU)."""
+    run = red_join(dtype, seed, (10, 20, 30))
+    _assert_learned(run, run["after"][30])
+    assert min(run["after"].values()) >= run["decided"] - 0.1, run
 
 
 @pytest.mark.parametrize("bound", ["old_agents_range", "none"])
