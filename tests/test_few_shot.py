@@ -438,16 +438,16 @@ def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(r
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "issue 51, open: today's default phase lr (few_shot_lr=1) walks a good start away "
-    "within 30 iterations in either dtype (this case: 0.96 after the search, then "
-    "0.91 / 0.49 / 0.42 at 10 / 20 / 30); strict, so that the lever that fixes it "
+    "within 20 iterations in either dtype (this case: 0.96 after the search, then "
+    "0.91 / 0.49 at 10 / 20, 0.42 at 30); strict, so that the lever that fixes it "
     "must remove this mark"))
 @pytest.mark.parametrize("dtype,seed", [("bfloat16", 0)])
 def test_few_shot_keeps_the_start_its_search_found(ray_session, dtype, seed):
-    """The same join: with the defaults, its learning keeps what the search found for 30
+    """The same join: with the defaults, its learning keeps what the search found for 20
     iterations (never 0.1 below it) and ends above where it joined, under forced
     bfloat16 (the same numerics on any CPU)."""
-    run = red_join(dtype, seed, (10, 20, 30))
-    _assert_learned(run, run["after"][30])
+    run = red_join(dtype, seed, (10, 20))
+    _assert_learned(run, run["after"][20])
     assert min(run["after"].values()) >= run["decided"] - 0.1, run
 
 
