@@ -167,6 +167,10 @@ def test_compile_options_are_refused_not_ignored(algo, framework, needle):
     ("MAAC", {"ensemble_heads": True}, {}, "ensemble_heads=True is not allowed for MAAC"),
     ("MATD3Attention", {}, {"new_agent_init": "search"}, "new_agent_init='search' is not "
      "allowed for MATD3Attention"),
+    ("MAAC", {}, {"few_shot_trust_radius": 0.25}, "few_shot_trust_radius=0.25 is not "
+     "allowed for MAAC"),
+    ("MATD3Attention", {}, {"few_shot_trust_radius": 0.25}, "few_shot_trust_radius=0.25 is "
+     "not allowed for MATD3Attention"),
     ("MAAC", {"reward_scale": 0}, {}, "reward_scale=0 is not allowed"),
     ("MAAC", {"attention_regularization": -1.0}, {}, "attention_regularization=-1.0"),
 ])

@@ -69,6 +69,10 @@ def check_baseline_settings(config, name: str, fixed: dict) -> None:
             raise ValueError(f"{key}={getattr(config, key)!r} is not allowed for {name}: it "
                              f"is defined with {key}={value!r} (use RoMAConfig for RoMA's "
                              "ID embeddings and ensemble heads)")
+    if config.few_shot_trust_radius is not None:
+        raise ValueError(f"few_shot_trust_radius={config.few_shot_trust_radius!r} is not "
+                         f"allowed for {name}: it bounds RoMA's own ID embeddings and "
+                         "selectors, which it does not have; allowed: None")
     if config.new_agent_init != "random":
         raise ValueError(f"new_agent_init={config.new_agent_init!r} is not allowed for {name}: "
                          "in the paper's transfer a new agent's head starts fresh; allowed: "
