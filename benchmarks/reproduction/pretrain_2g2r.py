@@ -31,6 +31,7 @@ from benchmarks.lib.models import (
     ALGOS,
     PRETRAINED,
     SETTINGS,
+    dtype_training,
     model_config,
     parameters_sha256,
     weights_path,
@@ -43,8 +44,7 @@ def pretrain(seed: int, episodes: int, num_envs: int = 4, selector_lr=None,
              env: str = "finding_home", dtype: str = "float32") -> dict:
     setting, env_config = SETTINGS[env]
     training = {"selector_lr": selector_lr} if selector_lr is not None else {}
-    if algo_name != "MAAC":           # MAAC has no token encoders to autocast
-        training["token_encoder_dtype"] = dtype
+    training.update(dtype_training(algo_name, dtype))
     algo = (model_config(algo_name).environment(env, env_config=dict(env_config))
             .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
             .training(**training)
@@ -111,7 +111,8 @@ def main(argv=None):
             out = {"seeds": {}}
         out.update({**base_metadata(), "episodes": args.episodes, "algo": args.algo,
                     "selector_lr": args.selector_lr})
-        result["token_encoder_dtype"] = args.token_encoder_dtype
+        result["token_encoder_dtype"] = None if args.algo == "MAAC" else \
+            args.token_encoder_dtype
         out["seeds"][str(seed)] = result
         path.write_text(json.dumps(out, indent=1))
     ray.shutdown()

@@ -57,14 +57,14 @@ def _gradients(algo, batches, newcomers) -> list[dict]:
     from rllib_roma import SHARED_MODULE_ID
 
     learner = algo.learner_group.foreach_learner(lambda lrn: lrn).result_or_errors[0].get()
-    names = {id(p): f"{a}/{n}" for a in newcomers
+    names = {learner.get_param_ref(p): f"{a}/{n}" for a in newcomers
              for n, p in learner.module[a].named_parameters()}
     shared = learner.module[SHARED_MODULE_ID].unwrapped()
     out, captured = [], {}
 
     def capture(grads):                  # in place of `Learner.apply_gradients`: no step
         for ref, grad in grads.items():
-            name = names.get(id(learner._params[ref]))
+            name = names.get(ref)
             if name is not None:
                 captured[name] = grad.detach().double().clone()
 

@@ -202,9 +202,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
     def keep_in_trust_region(self) -> None:
         """``few_shot_trust_radius``: every own parameter of a learning agent (ID
         embeddings, selector logits; online and target) := clamped into its centre ±
-        the radius, per coordinate. Adam steps each coordinate by about the lr whatever
-        the gradient's size, so without a bound the phase can walk a good start far away
-        on a noisy (e.g. bfloat16-rounded) gradient sign."""
+        the radius, per coordinate: the phase refines the start its search found and
+        cannot walk it away (Adam steps each coordinate by about the lr)."""
         radius = self.config.few_shot_trust_radius
         if not self._trust_centres or radius is None:
             return
@@ -212,8 +211,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             for name, p in self.module[agent].unwrapped().named_parameters():
                 c = centre.get(name)
                 if c is not None:
-                    c = c.to(p.device)
-                    p.copy_(torch.maximum(torch.minimum(p, c + radius), c - radius))
+                    p.copy_(torch.clamp(p, c - radius, c + radius))
 
     def _set_agent_rates(self) -> None:
         """Every agent module's optimizer rates: the phase's lr for its learning agents,
@@ -265,7 +263,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         if PHASE_UPDATES in state:
             self._phase_updates = dict(state[PHASE_UPDATES])
         if state.get(TRUST_CENTRES):
-            self._trust_centres = {a: {n: torch.as_tensor(t) for n, t in c.items()}
+            self._trust_centres = {a: {n: torch.as_tensor(t, device=self._device)
+                                       for n, t in c.items()}
                                    for a, c in state[TRUST_CENTRES].items()}
 
     @torch.no_grad()
