@@ -526,6 +526,58 @@ def test_a_newcomer_stays_within_its_trust_radius_of_its_start(ray_session, tmp_
         assert max(moved.values()) > radius / 2, moved           # it did learn, bounded
 
 
+def test_a_checked_newcomer_goes_back_to_its_best_when_it_falls_below_it(ray_session,
+                                                                         tmp_path):
+    """With ``few_shot_check_episodes`` a learning newcomer's first check (before its first
+    update) keeps its start, and its checks replay fixed seeds greedily (unchanged weights:
+    the same return). A check below its best sends it back: its own parameters bitwise as
+    kept, online and target, its phase lr halved, the other agents untouched; never a
+    restore without a fall. Its best, kept parameters and lr cut survive a checkpoint."""
+    from rllib_roma import RoMA
+    algo = config(few_shot_lr=1.0, init_search_total_episodes=0, few_shot_episodes=400,
+                  few_shot_check_episodes=2).build_algo()
+    try:
+        train_until_learning(algo)
+        (new,) = algo.add_agents("green")
+        lrn = local_learner(algo)
+        module = lrn.module
+        while new not in algo.dynamic_agents.check.best:
+            algo.train()
+        kept = {n: t.clone() for n, t in lrn._kept[new].items()}
+        assert any(n.startswith("target.") for n in kept) and \
+            any("embedding" in n for n in kept)
+        replay = dict(algo.dynamic_agents.check.best)
+        algo._check_newcomers()                     # the same weights, the same seeds
+        assert algo.dynamic_agents.check.best == replay
+        others = {a: own_parameters(module, a) for a in module.keys() if a != new}
+        rate = lrn.get_optimizers_for_module(new)[0][1].param_groups[0]["lr"]
+        backoff = lrn._backoff.get(new, 1.0)
+        before = len([e for e in algo.dynamic_agents.events if e["event"] == "restore_best"])
+        algo.dynamic_agents.check.best[new] = 1e9   # as if its start had scored far higher
+        algo.train()
+        restores = [e for e in algo.dynamic_agents.events if e["event"] == "restore_best"]
+        assert len(restores) == before + 1 and restores[-1]["agents"] == [new], restores
+        assert all(e["returns"][new] < e["best"][new] for e in restores), restores
+        after = dict(module[new].named_parameters())
+        assert all(torch.equal(after[n], t) for n, t in kept.items())
+        assert lrn.get_optimizers_for_module(new)[0][1].param_groups[0]["lr"] == rate / 2
+        assert lrn._backoff[new] == backoff / 2
+        for a, before in others.items():
+            assert all(torch.equal(before[n], p) for n, p in own_parameters(module, a).items())
+        path = algo.save_to_path(str(tmp_path / "ckpt"))
+        restored = RoMA.from_checkpoint(path)
+        try:
+            again = local_learner(restored)
+            assert restored.dynamic_agents.check.best == algo.dynamic_agents.check.best
+            assert again._backoff == lrn._backoff
+            assert all(torch.equal(again._kept[new][n], t) for n, t in lrn._kept[new].items())
+            assert again.get_optimizers_for_module(new)[0][1].param_groups[0]["lr"] == rate / 2
+        finally:
+            restored.stop()
+    finally:
+        algo.stop()
+
+
 @pytest.mark.parametrize("hide", [True, False])
 def test_a_hidden_newcomer_embedding_leaves_the_others_inputs_as_at_its_start(ray_session,
                                                                              hide):

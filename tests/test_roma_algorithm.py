@@ -171,6 +171,10 @@ def test_compile_options_are_refused_not_ignored(algo, framework, needle):
      "allowed for MAAC"),
     ("MATD3Attention", {}, {"few_shot_trust_radius": 0.25}, "few_shot_trust_radius=0.25 is "
      "not allowed for MATD3Attention"),
+    ("MATD3Attention", {}, {"few_shot_check_episodes": 4}, "few_shot_check_episodes=4 is "
+     "not allowed for MATD3Attention"),
+    ("MAAC", {}, {"few_shot_check_episodes": 4}, "few_shot_check_episodes=4 is not allowed "
+     "for MAAC"),
     ("MAAC", {"reward_scale": 0}, {}, "reward_scale=0 is not allowed"),
     ("MAAC", {"attention_regularization": -1.0}, {}, "attention_regularization=-1.0"),
 ])

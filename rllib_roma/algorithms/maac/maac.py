@@ -84,6 +84,7 @@ class MAACConfig(RoMAConfig):
         self.new_agent_init = "random"
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
+        self.few_shot_check_episodes = 0
 
     def training(self, *, reward_scale: float = NotProvided,
                  attention_regularization: float = NotProvided,

@@ -49,6 +49,7 @@ class MATD3AttentionConfig(RoMAConfig):
         self.new_agent_init = "random"
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
+        self.few_shot_check_episodes = 0
 
     def validate(self) -> None:
         check_baseline_settings(self, "MATD3Attention", MATD3_ATTENTION_FIXED)
@@ -73,6 +74,10 @@ def check_baseline_settings(config, name: str, fixed: dict) -> None:
         raise ValueError(f"few_shot_trust_radius={config.few_shot_trust_radius!r} is not "
                          f"allowed for {name}: it bounds RoMA's own ID embeddings and "
                          "selectors, which it does not have; allowed: None")
+    if config.few_shot_check_episodes:
+        raise ValueError(f"few_shot_check_episodes={config.few_shot_check_episodes!r} is "
+                         f"not allowed for {name}: it keeps and restores RoMA's own ID "
+                         "embeddings and selectors, which it does not have; allowed: 0")
     if config.new_agent_init != "random":
         raise ValueError(f"new_agent_init={config.new_agent_init!r} is not allowed for {name}: "
                          "in the paper's transfer a new agent's head starts fresh; allowed: "

@@ -68,7 +68,11 @@ from rllib_roma.algorithms.roma.roma_settings import (
     docstring,
     set_provided,
 )
-from rllib_roma.algorithms.roma.roster.dynamic_agents import DynamicAgents, initial_members
+from rllib_roma.algorithms.roma.roster.dynamic_agents import (
+    DynamicAgents,
+    RosterChange,
+    initial_members,
+)
 from rllib_roma.algorithms.roma.roster.dynamic_agents_callback import (
     PLACEHOLDER_STEPS_KEY,
     DynamicAgentsCallback,
@@ -220,6 +224,8 @@ class RoMAConfig(AlgorithmConfig):
         few_shot_lr_warmup_updates: int = NotProvided,
         few_shot_lr_half_life_updates: int = NotProvided,
         few_shot_trust_radius: float | None = NotProvided,
+        few_shot_check_episodes: int = NotProvided,
+        few_shot_restore_lr_factor: float = NotProvided,
         few_shot_actor_loss: str = NotProvided,
         newcomer_embedding_bound: str = NotProvided,
         hide_newcomer_embedding: bool | None = NotProvided,
@@ -682,8 +688,9 @@ class RoMA(Algorithm):
         them (`roster_sync`)."""
         push_weights(self.learner_group, self._runner_groups())
 
-    def _ingest(self, episodes, env_runner_results) -> None:
-        """Sampled episode chunks → metrics, finished episodes → replay rows."""
+    def _ingest(self, episodes, env_runner_results, record_search: bool = True) -> list:
+        """Sampled episode chunks → metrics, finished episodes → replay rows; returns the
+        finished episodes."""
         self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
         # Env-started joins the runners reported (`DynamicAgentsCallback`); taken up after
         # the iteration, in `update_roster`. Two runners reporting one id: one module.
@@ -692,7 +699,7 @@ class RoMA(Algorithm):
         finished = self._assembler.add(episodes)
         for episode in finished:
             self.replay.add_rows(episode_to_rows(episode, self.roma_model_config["slot_index"]))
-        self.dynamic_agents.observe_episodes(finished)
+        self.dynamic_agents.observe_episodes(finished, record_search=record_search)
         self.metrics.log_value("replay_rows", len(self.replay), window=1)
         # Unfinished episodes of a crashed runner or rebuilt env: dropped, and counted here.
         self.metrics.log_value("dropped_incomplete_episodes",
@@ -700,6 +707,7 @@ class RoMA(Algorithm):
         if self.checkpoint_replay_mb is not None:     # the last checkpoint's replay size
             self.metrics.log_value("checkpoint_replay_mb", self.checkpoint_replay_mb,
                                    window=1)
+        return finished
 
     def finish_in_flight_sampling(self) -> None:
         """Collects a request sent during the last cycle (``sample_while_learning``) into
@@ -779,6 +787,8 @@ class RoMA(Algorithm):
         start = self.dynamic_agents.pending_start()     # a parallel search's first options
         if start is not None:
             self._apply_roster_change(start)
+        if self.dynamic_agents.check.unchecked(self.dynamic_agents.checked_agents()):
+            self._check_newcomers()                 # their start: the first best
         overlap = cfg.overlaps_sampling and self.dynamic_agents.overlap_allowed()
         with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
             episodes, env_runner_results = self._sampler.next_cycle(overlap)
@@ -815,6 +825,51 @@ class RoMA(Algorithm):
             self.env_runner_group.sync_weights(
                 from_worker_or_learner_group=self.learner_group, inference_only=True,
                 timeout_seconds=None)
+        if self.dynamic_agents.checked_agents():
+            self._check_newcomers()
+
+    def _check_newcomers(self) -> None:
+        """``few_shot_check_episodes`` (`newcomer_check.py`): the learning agents play
+        greedy episodes on the checks' fixed reset seeds with the weights they have now;
+        each one below its best goes back to its best (learners, then runners). The
+        episodes are counted and replayed as any other; a running start search does not
+        record them."""
+        da, check = self.dynamic_agents, self.dynamic_agents.check
+        agents = da.checked_agents()
+        self.finish_in_flight_sampling()
+        self._apply_roster_change(RosterChange(explore=False, reset_seed=check.reset_seed))
+        # An episode that runs across samples began before the switch: one more sample,
+        # whose first episodes are not counted as checked.
+        skip, returns, cycles = da.episodes_cross_iterations(), {a: [] for a in agents}, 0
+        while min(len(r) for r in returns.values()) < check.episodes and \
+                cycles < 2 * check.episodes + 2:
+            cycles += 1
+            with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+                episodes, env_runner_results = self._sampler.next_cycle(False)
+            finished = self._ingest(episodes, env_runner_results, record_search=False)
+            if skip:
+                skip = False
+                continue
+            for episode in finished:
+                for aid, agent_episode in episode.agent_episodes.items():
+                    if aid in returns:
+                        returns[aid].append(agent_episode.get_return())
+        self._apply_roster_change(RosterChange(**da.runner_settings()))
+        if da.search is not None:
+            da.skip_mixed_block()
+        keep, restore = check.judge(returns, agents)
+        for result in self.learner_group.foreach_learner(
+                lambda lrn, _k=keep, _r=restore: lrn.keep_or_restore(keep=_k, restore=_r)):
+            if not result.ok:
+                raise result.get()
+        if restore:
+            self.env_runner_group.sync_weights(
+                from_worker_or_learner_group=self.learner_group, inference_only=True,
+                timeout_seconds=None)
+            da.log(da.event("restore_best", restore, "check",
+                            returns={a: float(np.mean(returns[a])) for a in restore},
+                            best={a: check.best[a] for a in restore}),
+                   self.training_iteration)
 
 
 def _reported_newcomers(runner_result) -> set[str]:

@@ -216,6 +216,15 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "logits; online and target) stay within this of where they stood when it started "
       "learning (after its start search), per coordinate: the phase refines its start "
       "and cannot walk away from it"),
+    S("few_shot_check_episodes", 0, int_at_least(0), "in a few-shot phase, after each "
+      "iteration's learner updates the learning agents play this many greedy episodes on "
+      "fixed reset seeds (and once before their first update); an agent whose own return "
+      "there is below its best so far goes back to the parameters of its best, with its "
+      "phase lr halved. So what it plays with never scores below its start on those seeds. "
+      "0: no checks. The episodes count as played, and go into the replay"),
+    S("few_shot_restore_lr_factor", 0.5, number_in(0, 1, low_open=True), "with "
+      "few_shot_check_episodes: an agent sent back to its best goes on at its phase lr "
+      "times this (again at each restore); 1: the same lr"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "
       "the actor loss counts in the phase: the newcomers' own (as MADDPG moves agent i "
       "with its Q_i) or every agent's"),

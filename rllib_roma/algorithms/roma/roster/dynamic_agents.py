@@ -47,6 +47,7 @@ from typing import Any
 
 from rllib_roma.algorithms.roma.default_roma_rl_module import SHARED_MODULE_ID
 from rllib_roma.algorithms.roma.roster.identity_clusters import clustered_options, medoids
+from rllib_roma.algorithms.roma.roster.newcomer_check import NewcomerCheck
 from rllib_roma.algorithms.roma.roster.parallel_start_search import (
     ParallelStartSearch,
     max_options,
@@ -134,6 +135,7 @@ class DynamicAgents:
         self.search: ParallelStartSearch | StartSearch | None = None
         self.pending_restart: dict[str, list[str]] = {}   # first options, not yet applied
         self._skip_search_returns = False
+        self.check = NewcomerCheck(config.few_shot_check_episodes, config.seed or 0)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -281,6 +283,20 @@ class DynamicAgents:
         return RosterChange(restart=restart, freeze=True, trainable=self.trainable_now(),
                             **self.search_runner_settings())
 
+    def checked_agents(self) -> list[str]:
+        """The agents a check plays for now (`newcomer_check.py`): the learning agents of
+        a frozen phase, with ``few_shot_check_episodes``; else none."""
+        if not self.check.enabled or self.phase != "few_shot":
+            return []
+        return self.trainable_agents()
+
+    def runner_settings(self) -> dict:
+        """The runners' exploration and reset seeds as they must be now (after a check):
+        a running greedy search's, else exploring on their own streams."""
+        seed = self._search_reset_seed()
+        return {"explore": not self._search_acts_greedily(),
+                "reset_seed": False if seed is None else seed}
+
     def search_runner_settings(self) -> dict:
         """What the runners need while a parallel search runs (greedy episodes, common
         seeds), for a change that (re)starts it on them."""
@@ -345,17 +361,22 @@ class DynamicAgents:
         per_iteration = max(1, steps // self.max_cycles) if self.max_cycles else \
             max(1, cfg.num_envs_per_env_runner * max(1, cfg.num_env_runners))
         blocks = max(1, cfg.init_search_total_episodes // per_iteration)
-        return blocks // 2 if self._episodes_cross_iterations() else blocks
+        return blocks // 2 if self.episodes_cross_iterations() else blocks
 
-    def _episodes_cross_iterations(self) -> bool:
+    def episodes_cross_iterations(self) -> bool:
         return self.max_cycles is None or \
             self.config.get_rollout_fragment_length() % self.max_cycles != 0
+
+    def skip_mixed_block(self) -> None:
+        """The runners played something else (a check) in the search's open block: its
+        next iteration's returns are mixed where episodes run across samples."""
+        self._skip_search_returns = self.episodes_cross_iterations()
 
     def _skip_if_mixed(self, applies) -> None:
         """Episodes running across a change of option mix two options: skip the returns
         of the next iteration, unless every sample() is whole episodes (then none does)."""
         if applies:
-            self._skip_search_returns = self._episodes_cross_iterations()
+            self._skip_search_returns = self.episodes_cross_iterations()
 
     def init_reference(self, team: str) -> list[str]:
         """Agents whose mean a new agent of ``team`` starts from. Only "team_mean" looks
@@ -464,10 +485,11 @@ class DynamicAgents:
                             *(search.events if search else [])])
 
     # ------------------------------------------------------------------ per iteration
-    def observe_episodes(self, episodes) -> None:
-        """Finished episodes: counted, and the searching agents' own returns recorded."""
+    def observe_episodes(self, episodes, record_search: bool = True) -> None:
+        """Finished episodes: counted, and the searching agents' own returns recorded
+        (not those of a check's episodes: ``record_search=False``)."""
         self.episodes += len(episodes)
-        if self.search is None or self.search.done:
+        if self.search is None or self.search.done or not record_search:
             return
         if self._skip_search_returns:
             self._skip_search_returns = False
@@ -543,7 +565,8 @@ class DynamicAgents:
                 "phase_ends_at": self.phase_ends_at, "learning": list(self.learning),
                 "absent_since": dict(self.absent_since), "events": list(self.events),
                 "search": self.search.get_state() if self.search is not None else None,
-                "pending_restart": dict(self.pending_restart)}
+                "pending_restart": dict(self.pending_restart),
+                "check": self.check.get_state()}
 
     def check_state(self, state: dict[str, Any]) -> None:
         """A checkpoint's roster must fit this env (its slots); checked before a restore
@@ -571,6 +594,7 @@ class DynamicAgents:
         self.absent_since = dict(state["absent_since"])
         self.events = list(state["events"])
         self.pending_restart = dict(state.get("pending_restart") or {})
+        self.check.set_state(state.get("check"))
         search = state.get("search")
         self.search = None if search is None else (
             ParallelStartSearch if search.get("design") == "parallel" else StartSearch

@@ -49,6 +49,9 @@ NETWORKS = ("policy", "critic")
 PHASE_UPDATES = "few_shot_phase_updates"
 #: The learner state's entry of each learning agent's trust-region centre.
 TRUST_CENTRES = "few_shot_trust_centres"
+#: ... each learning agent's kept (best checked) own parameters and its lr factor.
+KEPT = "few_shot_kept"
+BACKOFF = "few_shot_lr_backoff"
 
 
 class RoMATorchLearner(RoMALearner, TorchLearner):
@@ -61,6 +64,10 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
     #: ``few_shot_trust_radius``: each learning agent's own parameters as it started
     #: learning, {agent: {parameter name: tensor}} (checkpointed).
     _trust_centres: dict[str, dict[str, torch.Tensor]] | None = None
+    #: ``few_shot_check_episodes``: each learning agent's own parameters at its best check
+    #: and the factor its phase lr was cut to by its restores (both checkpointed).
+    _kept: dict[str, dict[str, torch.Tensor]] | None = None
+    _backoff: dict[str, float] | None = None
 
     # ------------------------------------------------------------------ several learners
     @override(TorchLearner)
@@ -177,12 +184,42 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         counts = self._phase_updates or {}
         self._phase_lr = lr if allowed is not None else None
         self._phase_updates = {a: counts.get(a, 0) for a in sorted(allowed or ())}
+        # Kept parameters and lr cuts (`keep_or_restore`) go with the learning set too.
+        self._kept = {a: p for a, p in (self._kept or {}).items() if a in (allowed or ())}
+        self._backoff = {a: f for a, f in (self._backoff or {}).items()
+                         if a in (allowed or ())}
         self._set_agent_rates()
         self._bounded_agents = allowed if self.config.newcomer_embedding_bound != "none" \
             else None
         self.bound_embeddings()
         self._set_trust_centres(allowed)
         return self.hide_embeddings(allowed)
+
+    @torch.no_grad()
+    def keep_or_restore(self, keep=(), restore=()) -> None:
+        """``few_shot_check_episodes``: each agent in ``keep`` keeps its own parameters as
+        they are now (online and target; its best check); each in ``restore`` gets back
+        the ones it kept, a fresh Adam state for them (the moments that walked it away
+        would walk it there again) and its phase lr times
+        ``few_shot_restore_lr_factor``."""
+        self._kept = self._kept or {}
+        self._backoff = self._backoff or {}
+        for agent in keep:
+            self._kept[agent] = {n: p.detach().clone() for n, p in
+                                 self.module[agent].unwrapped().named_parameters()}
+        for agent in restore:
+            if agent not in self._kept:
+                raise RuntimeError(f"{agent} has no kept parameters to restore")
+            params = dict(self.module[agent].unwrapped().named_parameters())
+            for name, kept in self._kept[agent].items():
+                params[name].copy_(kept)
+            for _, optimizer in self.get_optimizers_for_module(agent):
+                for p in params.values():
+                    optimizer.state.pop(p, None)
+            self._backoff[agent] = self._backoff.get(agent, 1.0) * \
+                self.config.few_shot_restore_lr_factor
+        if restore:
+            self._set_agent_rates()
 
     @torch.no_grad()
     def _set_trust_centres(self, learning: set | None) -> None:
@@ -228,7 +265,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             if self._phase_lr is not None and module_id in updates:
                 u = updates[module_id]
                 rate = self._phase_lr * (min(1.0, (u + 1) / warmup) if warmup else 1.0) \
-                    * (0.5 ** (u / half_life) if half_life else 1.0)
+                    * (0.5 ** (u / half_life) if half_life else 1.0) \
+                    * (self._backoff or {}).get(module_id, 1.0)
             for _, optimizer in self.get_optimizers_for_module(module_id):
                 for group in optimizer.param_groups:
                     group["lr"] = group["base_lr"] if rate is None else rate
@@ -255,6 +293,10 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         if self._check_component(TRUST_CENTRES, components, not_components):
             state[TRUST_CENTRES] = {a: {n: t.cpu().numpy() for n, t in c.items()}
                                     for a, c in (self._trust_centres or {}).items()}
+        if self._check_component(KEPT, components, not_components):
+            state[KEPT] = {a: {n: t.cpu().numpy() for n, t in c.items()}
+                           for a, c in (self._kept or {}).items()}
+            state[BACKOFF] = dict(self._backoff or {})
         return state
 
     @override(TorchLearner)
@@ -266,6 +308,11 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             self._trust_centres = {a: {n: torch.as_tensor(t, device=self._device)
                                        for n, t in c.items()}
                                    for a, c in state[TRUST_CENTRES].items()}
+        if KEPT in state:
+            self._kept = {a: {n: torch.as_tensor(t, device=self._device)
+                              for n, t in c.items()} for a, c in state[KEPT].items()}
+            self._backoff = dict(state.get(BACKOFF) or {})
+            self._set_agent_rates()
 
     @torch.no_grad()
     def bound_embeddings(self) -> None:
