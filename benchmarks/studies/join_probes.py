@@ -162,6 +162,11 @@ VARIANTS = {
     "hold_lr1_full2_hl100_check4_keeplr": ("few_shot", {
         **HIDDEN, **LR1_FULL2, "few_shot_lr_half_life_updates": 100,
         "few_shot_check_episodes": 4, "few_shot_restore_lr_factor": 1.0}),
+    # The lead of those (both tuning seeds held at 3g3r) under Few-Shot + Fine-Tune, the
+    # default mode: unhidden (its mode's default), checked only in its frozen phase.
+    "hold_ft_lr1_full2_hl100_check4_keeplr": ("few_shot_fine_tune", {
+        **LR1_FULL2, "few_shot_lr_half_life_updates": 100,
+        "few_shot_check_episodes": 4, "few_shot_restore_lr_factor": 1.0}),
     "hold_lr1_full2_hl100_check4": ("few_shot", {**HIDDEN, **LR1_FULL2,
                                                  "few_shot_lr_half_life_updates": 100,
                                                  "few_shot_check_episodes": 4}),

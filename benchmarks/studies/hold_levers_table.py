@@ -1,0 +1,93 @@
+"""The table of issue 51's lever runs (`join_probes` into ``join_hold_levers*.json``), put
+between its markers in docs/results.md, so that the table is the files' and no hand's.
+
+    python -m benchmarks.studies.hold_levers_table          # rewrites docs/results.md
+    python -m benchmarks.studies.hold_levers_table --print  # prints the table only
+
+"start" is the newcomer score at the start search's decision, before any gradient step;
+"lowest after start − start" is the lowest later point minus it (issue 51's "never 0.1
+below the start").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from benchmarks.lib import RESULTS
+
+FILES = ("join_hold_levers.json", "join_hold_levers_bf16.json")
+DOC = Path(__file__).resolve().parents[2] / "docs" / "results.md"
+BEGIN, END = "<!-- table: join_hold_levers -->", "<!-- /table: join_hold_levers -->"
+HEADER = ("| variant | size | dtype | seed | target | start | crossed | min after crossing "
+          "| lowest after start − start | at 1200 | reached and held |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|")
+
+
+def start_and_lowest(run: dict) -> tuple[float | None, float | None]:
+    """The score at the search's decision and the lowest point after it."""
+    decided = (run.get("search") or {}).get("decided_at_episode")
+    curve = run.get("curve") or []
+    if decided is None or not curve:
+        return None, None
+    at = [p for p in curve if p["episodes"] >= decided]
+    if not at:
+        return None, None
+    start = at[0]["newcomer_score"]
+    return start, min(p["newcomer_score"] for p in at[1:]) if len(at) > 1 else None
+
+
+def at_episode(run: dict, episodes: int) -> float | None:
+    points = [p for p in run.get("curve") or [] if p["episodes"] <= episodes]
+    return points[-1]["newcomer_score"] if points else None
+
+
+def row(run: dict) -> str:
+    start, lowest = start_and_lowest(run)
+
+    def num(v, fmt="{:.2f}"):
+        return "—" if v is None else fmt.format(v)
+
+    held = str(run["episodes_to_target"]) if run.get("held") else \
+        f"no: {run.get('hold_failure')}"
+    return " | ".join([
+        f"| {run['variant']}", run["size"], run.get("token_encoder_dtype", "float32"),
+        str(run["seed"]), num(run["target"], "{:.3f}"),
+        f"{num(start)} (at {(run.get('search') or {}).get('decided_at_episode')})",
+        num(run.get("crossed_at"), "{}"), num(run.get("min_after_crossing")),
+        num(None if lowest is None else lowest - start, "{:+.2f}"),
+        num(at_episode(run, 1200)), held]) + " |"
+
+
+def table(results: Path = RESULTS) -> str:
+    runs = []
+    for name in FILES:
+        path = results / name
+        if path.exists():
+            runs += json.loads(path.read_text())["runs"].values()
+    runs.sort(key=lambda r: (r["size"], r["variant"], r.get("token_encoder_dtype",
+                                                             "float32"), r["seed"]))
+    return "\n".join([HEADER, *map(row, runs)])
+
+
+def rewrite(doc: Path = DOC) -> None:
+    text = doc.read_text()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    doc.write_text(f"{head}{BEGIN}\n{table()}\n\nCurves: "
+                   f"`benchmarks/results/join_hold_levers_curves.png`.\n{END}{tail}")
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--print", action="store_true", help="print the table, change nothing")
+    args = p.parse_args(argv)
+    if args.print:
+        print(table())
+    else:
+        rewrite()
+
+
+if __name__ == "__main__":
+    main()
