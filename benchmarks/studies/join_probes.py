@@ -167,6 +167,11 @@ VARIANTS = {
     "hold_ft_lr1_full2_hl100_check4_keeplr": ("few_shot_fine_tune", {
         **LR1_FULL2, "few_shot_lr_half_life_updates": 100,
         "few_shot_check_episodes": 4, "few_shot_restore_lr_factor": 1.0}),
+    # What sets the episodes to target (item 3): the search's budget, on the lead lever.
+    **{f"hold_lr1_full2_hl100_check4_keeplr_search{_n}": ("few_shot", {
+        **HIDDEN, **LR1_FULL2, "few_shot_lr_half_life_updates": 100,
+        "few_shot_check_episodes": 4, "few_shot_restore_lr_factor": 1.0,
+        "init_search_total_episodes": _n}) for _n in (50, 200)},
     "hold_lr1_full2_hl100_check4": ("few_shot", {**HIDDEN, **LR1_FULL2,
                                                  "few_shot_lr_half_life_updates": 100,
                                                  "few_shot_check_episodes": 4}),
