@@ -299,6 +299,12 @@ def _train_until_updates(algo, n):
     raise AssertionError(f"fewer than {n} learner updates in 200 iterations")
 
 
+def _decay(u: int) -> float:
+    """The default half-life's factor at a newcomer's update u (none if it is off)."""
+    half_life = RoMAConfig().few_shot_lr_half_life_updates
+    return 0.5 ** (u / half_life) if half_life else 1.0
+
+
 def warmup_config(**dynamic):
     return config(**{"few_shot_lr": 0.02, "few_shot_lr_warmup_updates": 5,
                      "few_shot_episodes": 400, "new_agent_init": "all_mean", **dynamic})
@@ -324,10 +330,10 @@ def _newcomer_rates_per_update(cfg, updates: int) -> dict:
 
 def test_few_shot_lr_warms_up_over_a_newcomers_first_updates(ray_session):
     """Update u of a newcomer's phase runs at few_shot_lr x (u + 1) / 5, then at
-    few_shot_lr; the old agents keep theirs."""
+    few_shot_lr (times the default half-life's decay); the old agents keep theirs."""
     seen = _newcomer_rates_per_update(warmup_config(), 6)
     assert sorted(seen) == [0, 2, 4, 6]
-    assert seen == {u: [pytest.approx(0.02 * min(1, (u + 1) / 5))] for u in seen}
+    assert seen == {u: [pytest.approx(0.02 * min(1, (u + 1) / 5) * _decay(u))] for u in seen}
 
 
 def test_few_shot_lr_halves_every_half_life_of_a_newcomers_updates(ray_session):
@@ -352,11 +358,12 @@ def test_a_restore_mid_warmup_keeps_the_newcomers_place_in_it(ray_session, tmp_p
         restored = RoMA.from_checkpoint(path)
         try:
             assert sorted(_agent_rates(restored, "green_1")) == \
-                sorted(_agent_rates(algo, "green_1")) == [pytest.approx(0.02 * 3 / 5)]
+                sorted(_agent_rates(algo, "green_1")) == \
+                [pytest.approx(0.02 * 3 / 5 * _decay(2))]
             algo.train()
             restored.train()
             assert sorted(_agent_rates(restored, "green_1")) == \
-                sorted(_agent_rates(algo, "green_1")) == [pytest.approx(0.02)]
+                sorted(_agent_rates(algo, "green_1")) == [pytest.approx(0.02 * _decay(4))]
         finally:
             restored.stop()
     finally:
@@ -426,28 +433,29 @@ def _assert_learned(run: dict, end: float) -> None:
 def test_few_shot_raises_the_newcomer_score_with_shared_weights_bitwise_frozen(ray_session):
     """A red newcomer joins a competent 3g1r team (behaviour-cloned, `red_join`) with the
     default start, the mean of all four agents: it does not know its type, and that mean
-    is mostly green. Its few-shot phase (the search in real training episodes, then a few
-    updates of its own parameters) raises its newcomer score, while every other weight
-    stays bitwise frozen. float32 named, not "auto": the bfloat16 case is the join-hold
+    is mostly green. Its few-shot phase (the search in real training episodes, then ten
+    iterations of updates of its own parameters, each checked: at three, every step had
+    been turned down) raises its newcomer score, while every other weight stays bitwise
+    frozen. float32 named, not "auto": the bfloat16 case is the join-hold
     test's below (under bf16 this test once read 0.01 / -0.87 / 0.82 against 0.96 /
     1.09 / 0.93, seeds 0 / 1 / 2: its team, cloned under bf16, was weaker, and lr 1 is
     chaotic in either dtype; docs/results.md, "Joins that hold")."""
-    run = red_join("float32", 0, (3,))
-    _assert_learned(run, run["after"][3])
+    run = red_join("float32", 0, (10,))
+    _assert_learned(run, run["after"][10])
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "issue 51, open: today's default phase lr (few_shot_lr=1) walks a good start away "
-    "within 20 iterations in either dtype (this case: 0.96 after the search, then "
-    "0.91 / 0.49 at 10 / 20, 0.42 at 30); strict, so that the lever that fixes it "
-    "must remove this mark"))
-@pytest.mark.parametrize("dtype,seed", [("bfloat16", 0)])
+@pytest.mark.parametrize("dtype,seed", [("bfloat16", 0), ("bfloat16", 1), ("bfloat16", 2)])
 def test_few_shot_keeps_the_start_its_search_found(ray_session, dtype, seed):
     """The same join: with the defaults, its learning keeps what the search found for 20
     iterations (never 0.1 below it) and ends above where it joined, under forced
-    bfloat16 (the same numerics on any CPU)."""
+    bfloat16 (the same numerics on any CPU), on three seeds. Before the checks
+    (``few_shot_check_episodes``) seed 0 read 0.96 after the search, then 0.91 / 0.49 at
+    10 / 20 iterations. Its own parameters need not have moved: a check may turn down
+    every step."""
     run = red_join(dtype, seed, (10, 20))
-    _assert_learned(run, run["after"][20])
+    assert run["frozen_unchanged"], run
+    assert run["chosen"] == [{run["newcomer"]: "red_0"}], run
+    assert run["after"][20] > run["at_join"] + 0.3 and run["after"][20] > 0.6, run
     assert min(run["after"].values()) >= run["decided"] - 0.1, run
 
 
@@ -498,8 +506,9 @@ def test_a_newcomer_stays_within_its_trust_radius_of_its_start(ray_session, tmp_
     and target) stays within the radius of where it started learning, at lr 1 (about 1
     per Adam step), also after a restore; without it the same steps go far past it."""
     from rllib_roma import RoMA
+    # No checks: they would put back the very steps whose size this test measures.
     algo = config(few_shot_lr=1.0, few_shot_trust_radius=radius,
-                  init_search_total_episodes=0).build_algo()
+                  init_search_total_episodes=0, few_shot_check_episodes=0).build_algo()
     try:
         train_until_learning(algo)
         (new,) = algo.add_agents("green")
@@ -531,11 +540,13 @@ def test_a_checked_newcomer_goes_back_to_its_best_when_it_falls_below_it(ray_ses
     """With ``few_shot_check_episodes`` a learning newcomer's first check (before its first
     update) keeps its start, and its checks replay fixed seeds greedily (unchanged weights:
     the same return). A check below its best sends it back: its own parameters bitwise as
-    kept, online and target, its phase lr halved, the other agents untouched; never a
-    restore without a fall. Its best, kept parameters and lr cut survive a checkpoint."""
+    kept, online and target, its phase lr times ``few_shot_restore_lr_factor``, the other
+    agents untouched; never a restore without a fall. Its best, kept parameters and lr cut
+    survive a checkpoint."""
     from rllib_roma import RoMA
     algo = config(few_shot_lr=1.0, init_search_total_episodes=0, few_shot_episodes=400,
-                  few_shot_check_episodes=2).build_algo()
+                  few_shot_check_episodes=2, few_shot_restore_lr_factor=0.5,
+                  few_shot_lr_half_life_updates=0).build_algo()      # its lr: the cut only
     try:
         train_until_learning(algo)
         (new,) = algo.add_agents("green")

@@ -186,6 +186,11 @@ for _method, _settings in VARIANTS.values():
 #: (the default before the sweep picked it), as they ran.
 for _method, _settings in VARIANTS.values():
     _settings.setdefault("hide_newcomer_embedding", False)
+#: ... and none decayed its lr or checked its newcomers where it names neither (the
+#: defaults before issue 51's lever), as they ran.
+for _method, _settings in VARIANTS.values():
+    _settings.setdefault("few_shot_lr_half_life_updates", 0)
+    _settings.setdefault("few_shot_check_episodes", 0)
 #: The baselines' transfer levers (issue 30): the frozen phase's length, and the lr of the
 #: parts that train in it: their own actor_lr / critic_lr (None; the paper-faithful row)
 #: or about 3x it. MATD3Attention's own is 3e-3 (its parity sweep), so its higher lr is

@@ -85,6 +85,7 @@ class MAACConfig(RoMAConfig):
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
         self.few_shot_check_episodes = 0
+        self.few_shot_lr_half_life_updates = 0     # as their transfer was swept and run
 
     def training(self, *, reward_scale: float = NotProvided,
                  attention_regularization: float = NotProvided,

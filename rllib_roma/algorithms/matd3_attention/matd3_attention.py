@@ -50,6 +50,7 @@ class MATD3AttentionConfig(RoMAConfig):
         self.few_shot_lr = None
         self.few_shot_actor_loss = "all"
         self.few_shot_check_episodes = 0
+        self.few_shot_lr_half_life_updates = 0     # as their transfer was swept and run
 
     def validate(self) -> None:
         check_baseline_settings(self, "MATD3Attention", MATD3_ATTENTION_FIXED)

@@ -203,26 +203,22 @@ DYNAMIC_AGENTS_SETTINGS: tuple[Setting, ...] = (
       "ramps up linearly over its first this-many learner updates in the phase (update "
       "u at lr x (u + 1) / this; 0: the full lr from the first): Adam's first steps "
       "move every coordinate by about the lr"),
-    S("few_shot_lr_half_life_updates", 0, int_at_least(0), "a learning agent's phase lr "
-      "halves every this-many of its learner updates in the phase (update u at lr x "
-      "0.5 ** (u / this), after any warm-up's ramp; 0: no decay). Off by issue 30's "
-      "rule on the tuning seeds (benchmarks/results/fine_tune_reveal.json, Few-Shot + "
-      "Fine-Tune to 1200): 100 removes the decay of a long phase at 8g8r (seed 11: 1.32 "
-      "at 1000 against -0.72 without, the old agents' worst drift 0.036 against 0.160) "
-      "but reaches 3g3r seed 11 one evaluation later (200 against 152): worst-size "
-      "median 176 against 152; 300 did not hold on 3g3r seed 11"),
+    S("few_shot_lr_half_life_updates", 100, int_at_least(0), "a learning agent's phase "
+      "lr halves every this-many of its learner updates in the phase (update u at lr x "
+      "0.5 ** (u / this), after any warm-up's ramp; 0: no decay), so that its steps "
+      "settle instead of oscillating around a good point"),
     S("few_shot_trust_radius", None, optional(number_above(0), "unbounded"),
       "in a few-shot phase each learning agent's own parameters (ID embeddings, selector "
       "logits; online and target) stay within this of where they stood when it started "
       "learning (after its start search), per coordinate: the phase refines its start "
       "and cannot walk away from it"),
-    S("few_shot_check_episodes", 0, int_at_least(0), "in a few-shot phase, after each "
+    S("few_shot_check_episodes", 4, int_at_least(0), "in a few-shot phase, after each "
       "iteration's learner updates the learning agents play this many greedy episodes on "
       "fixed reset seeds (and once before their first update); an agent whose own return "
-      "there is below its best so far goes back to the parameters of its best, with its "
-      "phase lr halved. So what it plays with never scores below its start on those seeds. "
-      "0: no checks. The episodes count as played, and go into the replay"),
-    S("few_shot_restore_lr_factor", 0.5, number_in(0, 1, low_open=True), "with "
+      "there is below its best so far goes back to the parameters of its best. So what "
+      "it plays with never scores below its start on those seeds. 0: no checks. The "
+      "episodes count as played, and go into the replay"),
+    S("few_shot_restore_lr_factor", 1.0, number_in(0, 1, low_open=True), "with "
       "few_shot_check_episodes: an agent sent back to its best goes on at its phase lr "
       "times this (again at each restore); 1: the same lr"),
     S("few_shot_actor_loss", "own", one_of(FEW_SHOT_ACTOR_LOSSES), "whose policy terms "

@@ -220,6 +220,8 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 self.config.few_shot_restore_lr_factor
         if restore:
             self._set_agent_rates()
+            self.bound_embeddings()           # what is put back obeys the phase's bounds
+            self.keep_in_trust_region()
 
     @torch.no_grad()
     def _set_trust_centres(self, learning: set | None) -> None:
