@@ -502,6 +502,31 @@ def merge(path: Path, update) -> dict:
         return doc
 
 
+#: Seeds a probe never runs on: the report seeds, and the fresh ones issue 51's rerun
+#: reports on because its lever came after the report seeds' runs.
+REPORT_SEEDS = (0, 1, 2, 3, 4, 5)
+#: The options of the reproduction's measure that a study passes on to its workers.
+HARNESS_OPTIONS = ("cap", "eval_every", "eval_episodes", "confirm_episodes",
+                   "hold_episodes", "hold_after_join", "num_envs", "token_encoder_dtype")
+
+
+def worker_options(args, names=HARNESS_OPTIONS) -> list[str]:
+    """``--name value`` of each option in ``names``, for a worker's command line."""
+    return [x for n in names for x in (f"--{n.replace('_', '-')}", str(getattr(args, n)))]
+
+
+def seed_target(module: str, prefix: str, out: Path, seed: int, common) -> float:
+    """The seed's join target in ``out`` (its old-agent level × 0.9), measured first in a
+    worker of ``module`` (``--worker level:old``) if the file has none yet."""
+    doc = merge(out, lambda d: None)
+    if str(seed) not in doc["targets"]:
+        level = run_worker(module, prefix, "level:old", None, seed,
+                           common)["eval"]["newcomer_score"]
+        doc = merge(out, lambda d: d["targets"].__setitem__(
+            str(seed), {"old_agent_level": level, "join_target": 0.9 * level}))
+    return doc["targets"][str(seed)]["join_target"]
+
+
 def worker(args) -> None:
     """One run in a process of its own (``--worker join:VARIANT`` or ``level:old``), as
     `reproduce.py` does: a run that followed others in one process differed from the same
@@ -579,28 +604,16 @@ def main(argv=None):
                   f"{len(missing_sweep_runs(doc, method))} runs", flush=True)
         args.variants = [v for v in args.variants if v != "finalists"] + [
             v for method in ready for v in finalists(doc, method)]
-    if any(s in (0, 1, 2) for s in args.seeds):
-        p.error("seeds 0, 1 and 2 are the report seeds; probe on tuning seeds (10, 11)")
+    if any(s in REPORT_SEEDS for s in args.seeds):
+        p.error(f"seeds {REPORT_SEEDS} are the report seeds (3-5: fresh ones, issue 51 "
+                "item 7); probe on tuning seeds (10, 11)")
     set_env_defaults()
     if args.worker:
         return worker(args)
-    common = [str(x) for x in (
-        "--cap", args.cap, "--eval-every", args.eval_every, "--eval-episodes",
-        args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
-        args.hold_episodes, "--num-envs", args.num_envs, "--checkpoint-minutes",
-        args.checkpoint_minutes, "--min-episodes", args.min_episodes,
-        "--hold-after-join", args.hold_after_join,
-        "--token-encoder-dtype", args.token_encoder_dtype)]
+    common = worker_options(args, (*HARNESS_OPTIONS, "checkpoint_minutes", "min_episodes"))
     out = Path(args.out)
     for seed in args.seeds:
-        doc = merge(out, lambda d: None)
-        if str(seed) not in doc["targets"]:
-            level = run_worker(__spec__.name, "probe", "level:old", None, seed,
-                               common)["eval"]["newcomer_score"]
-            merge(out, lambda d, _l=level, _s=str(seed): d["targets"].__setitem__(
-                _s, {"old_agent_level": _l, "join_target": 0.9 * _l}))
-            doc = merge(out, lambda d: None)
-        target = doc["targets"][str(seed)]["join_target"]
+        target = seed_target(__spec__.name, "probe", out, seed, common)
         for size in args.sizes:
             for variant in args.variants:
                 key = f"{variant}/{size}/{seed}" + (

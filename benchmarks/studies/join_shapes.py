@@ -26,7 +26,7 @@ from benchmarks.lib.metadata import base_metadata
 from benchmarks.lib.models import TOKEN_ENCODER_DTYPES, dtype_training, pretrained
 from benchmarks.lib.plotting import pyplot, save
 from benchmarks.lib.workers import add_worker_args, init_worker, run_worker, set_env_defaults
-from benchmarks.studies.join_probes import merge, summarize
+from benchmarks.studies.join_probes import merge, seed_target, summarize, worker_options
 
 OUT = RESULTS / "join_shapes.json"
 #: shape -> the measured roster's size and its steps: (at episode, "join", team, count) or
@@ -127,21 +127,10 @@ def main(argv=None):
     set_env_defaults()
     if args.worker:
         return worker(args)
-    common = [str(x) for x in (
-        "--cap", args.cap, "--eval-every", args.eval_every, "--eval-episodes",
-        args.eval_episodes, "--confirm-episodes", args.confirm_episodes, "--hold-episodes",
-        args.hold_episodes, "--hold-after-join", args.hold_after_join, "--num-envs",
-        args.num_envs, "--token-encoder-dtype", args.token_encoder_dtype)]
+    common = worker_options(args)
     out = Path(args.out)
     for seed in args.seeds:
-        doc = merge(out, lambda d: None)
-        if str(seed) not in doc["targets"]:
-            level = run_worker(__spec__.name, "shape", "level:old", None, seed,
-                               common)["eval"]["newcomer_score"]
-            merge(out, lambda d, _l=level, _s=str(seed): d["targets"].__setitem__(
-                _s, {"old_agent_level": _l, "join_target": 0.9 * _l}))
-            doc = merge(out, lambda d: None)
-        target = doc["targets"][str(seed)]["join_target"]
+        target = seed_target(__spec__.name, "shape", out, seed, common)
         for shape in args.shapes:
             key = f"{shape}/{seed}/{args.token_encoder_dtype}"
             if key in merge(out, lambda d: None)["runs"]:
