@@ -24,8 +24,10 @@ def config(env_config=None, **dynamic):
             .env_runners(num_env_runners=0, num_envs_per_env_runner=2)
             .training(num_steps_sampled_before_learning_starts=100,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=2, **TINY)
+            # No checks: these tests count a phase's episodes (the checks' own tests:
+            # tests/test_few_shot.py).
             .dynamic_agents(**{"few_shot_episodes": 8, "new_agent_init": "all_mean",
-                               **dynamic})
+                               "few_shot_check_episodes": 0, **dynamic})
             .debugging(seed=0))
 
 

@@ -31,7 +31,11 @@ FH = {"num_green": 1, "num_red": 1, "capacity": 3}
 def config(env_config=None, num_env_runners=0, algo="RoMA", **dynamic):
     # RoMA: "all_mean", the newcomer trains from its join on (the default "search" keeps it
     # frozen while it tries options: tests/test_few_shot.py); the baselines' own default.
-    init = {"new_agent_init": "all_mean"} if algo == "RoMA" else {}
+    # No checks: they add episodes to every iteration of a phase and may put a step back,
+    # and these tests count a phase's episodes and steps (the checks' own tests, frozen
+    # weights bitwise across a restore included: tests/test_few_shot.py).
+    init = {"new_agent_init": "all_mean", "few_shot_check_episodes": 0} \
+        if algo == "RoMA" else {}
     return (config_class(algo)().environment("finding_home", env_config=env_config or dict(FH))
             .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=2)
             .training(num_steps_sampled_before_learning_starts=100,

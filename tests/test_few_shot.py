@@ -571,6 +571,8 @@ def test_a_checked_newcomer_goes_back_to_its_best_when_it_falls_below_it(ray_ses
         assert all(e["returns"][new] < e["best"][new] for e in restores), restores
         after = dict(module[new].named_parameters())
         assert all(torch.equal(after[n], t) for n, t in kept.items())
+        acting = algo.env_runner_group.local_env_runner.module[new]   # the runner too
+        assert torch.equal(acting.policy_embedding, after["policy_embedding"])
         assert lrn.get_optimizers_for_module(new)[0][1].param_groups[0]["lr"] == rate / 2
         assert lrn._backoff[new] == backoff / 2
         for a, before in others.items():

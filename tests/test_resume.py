@@ -72,7 +72,8 @@ def test_sigkilled_driver_resumes_in_the_same_phase_and_learns_at_once(tmp_path)
         assert restored[key] == saved[key], key
     assert restored["frozen"] == ["__shared__", "green_0", "red_0"]
     assert first["critic_updates"] == restored["critic_updates"] + 1
-    assert first["few_shot_episodes_left"] == saved["few_shot_episodes_left"] - 4
+    # 4 training episodes and the check's 4 (`few_shot_check_episodes`): both count
+    assert first["few_shot_episodes_left"] == saved["few_shot_episodes_left"] - 4 - 4
 
 
 def test_without_checkpoint_replay_a_restored_run_starts_from_an_empty_replay(tmp_path):

@@ -38,7 +38,10 @@ def build(sample_while_learning):
             .training(sample_while_learning=sample_while_learning,
                       num_steps_sampled_before_learning_starts=50, env_steps_per_cycle=50,
                       train_batch_size_per_learner=32, critic_updates_per_cycle=2, **TINY)
-            .dynamic_agents(few_shot_episodes=1000, new_agent_init="all_mean")
+            # No checks: they sample again inside an iteration (greedy, and after a
+            # restore with other weights); these tests read one sample per iteration.
+            .dynamic_agents(few_shot_episodes=1000, new_agent_init="all_mean",
+                            few_shot_check_episodes=0)
             .callbacks(RecordActingWeights)
             .debugging(seed=0)).build_algo()
 

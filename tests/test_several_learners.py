@@ -26,7 +26,8 @@ def config(name):
             .learners(num_learners=2, num_cpus_per_learner=0.5)
             .training(num_steps_sampled_before_learning_starts=64,
                       train_batch_size_per_learner=16, critic_updates_per_cycle=2, **TINY)
-            .dynamic_agents(few_shot_episodes=12, remove_module_after_episodes=2,
+            # 40: a phase's iterations also play the newcomers' checks (4 episodes each)
+            .dynamic_agents(few_shot_episodes=40, remove_module_after_episodes=2,
                             **({"new_agent_init": "all_mean"} if name == "RoMA" else {})))
     # No seed: each learner draws its own random starts, which the first one's must replace.
 

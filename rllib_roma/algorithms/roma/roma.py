@@ -863,9 +863,9 @@ class RoMA(Algorithm):
             if not result.ok:
                 raise result.get()
         if restore:
-            self.env_runner_group.sync_weights(
-                from_worker_or_learner_group=self.learner_group, inference_only=True,
-                timeout_seconds=None)
+            # Not `sync_weights`: a runner takes only a newer ``weights_seq_no`` than it
+            # has, and this iteration's sync has been sent already.
+            self.push_weights()
             da.log(da.event("restore_best", restore, "check",
                             returns={a: float(np.mean(returns[a])) for a in restore},
                             best={a: check.best[a] for a in restore}),
