@@ -863,8 +863,9 @@ class RoMA(Algorithm):
             if not result.ok:
                 raise result.get()
         if restore:
-            # Not `sync_weights`: a runner takes only a newer ``weights_seq_no`` than it
-            # has, and this iteration's sync has been sent already.
+            # Not `sync_weights`: it sends a remote runner no new weights while its last
+            # push is in flight (`EnvRunnerGroup.sync_weights`, ray 2.60), and this
+            # iteration's went out just before the check.
             self.push_weights()
             da.log(da.event("restore_best", restore, "check",
                             returns={a: float(np.mean(returns[a])) for a in restore},
