@@ -122,6 +122,11 @@ def test_two_learners_stay_identical_through_joins_a_restore_and_a_leave(
             run2.train()
         assert all(m != "red_1" for m, _ in run2.views[0][0])
         seen = {k: run.seen[k] + run2.seen[k] for k in run.seen}
-        assert seen["frozen_checked"] >= 2 and seen["newcomer_moved"] >= 1, seen
+        # The newcomers learned: a step they kept, or one their check put back on both
+        # learners alike (`few_shot_check_episodes`; the checkpoint kept the events).
+        seen["restored"] = sum(e["event"] == "restore_best"
+                               for e in restored.dynamic_agents.events)
+        assert seen["frozen_checked"] >= 2, seen
+        assert seen["newcomer_moved"] + seen["restored"] >= 1, seen
     finally:
         restored.stop()
