@@ -25,6 +25,7 @@ from benchmarks.reproduction.current import SOURCES, current
 from benchmarks.reproduction.paper_summary import paper_summary
 from benchmarks.reproduction.reproduce import DOCS_BLOCK
 from benchmarks.reproduction.reproduce_report import markdown
+from benchmarks.studies.hold_levers_table import block as hold_levers_block
 
 RESULTS_MD = REPO / "docs" / "results.md"
 REPRODUCTION_MD = REPO / "docs" / "reproduction.md"
@@ -202,6 +203,7 @@ BLOCKS = {
         "new-envs": new_envs,
         "throughput": throughput,
         "few-shot": few_shot,
+        "join-hold-levers": hold_levers_block,
     },
     REPRODUCTION_MD: {DOCS_BLOCK: lambda: markdown(_reproduction())},
     README: {"paper-summary": lambda: paper_summary(_reproduction())},

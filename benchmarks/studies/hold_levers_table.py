@@ -1,8 +1,8 @@
-"""The table of issue 51's lever runs (`join_probes` into ``join_hold_levers*.json``), put
-between its markers in docs/results.md, so that the table is the files' and no hand's.
+"""The table of issue 51's lever runs (`join_probes` into ``join_hold_levers*.json``):
+docs/results.md's generated block ``join-hold-levers`` (`benchmarks.results_doc`
+rewrites it, and a test keeps it current), so that the table is the files' and no hand's.
 
-    python -m benchmarks.studies.hold_levers_table          # rewrites docs/results.md
-    python -m benchmarks.studies.hold_levers_table --print  # prints the table only
+    python -m benchmarks.studies.hold_levers_table   # prints the table
 
 "start" is the newcomer score at the start search's decision, before any gradient step;
 "lowest after start − start" is the lowest later point minus it (issue 51's "never 0.1
@@ -18,8 +18,6 @@ from pathlib import Path
 from benchmarks.lib import RESULTS
 
 FILES = ("join_hold_levers.json", "join_hold_levers_bf16.json")
-DOC = Path(__file__).resolve().parents[2] / "docs" / "results.md"
-BEGIN, END = "<!-- table: join_hold_levers -->", "<!-- /table: join_hold_levers -->"
 HEADER = ("| variant | size | dtype | seed | target | start | crossed | min after crossing "
           "| lowest after start − start | at 1200 | reached and held |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|")
@@ -71,22 +69,13 @@ def table(results: Path = RESULTS) -> str:
     return "\n".join([HEADER, *map(row, runs)])
 
 
-def rewrite(doc: Path = DOC) -> None:
-    text = doc.read_text()
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    doc.write_text(f"{head}{BEGIN}\n{table()}\n\nCurves: "
-                   f"`benchmarks/results/join_hold_levers_curves.png`.\n{END}{tail}")
+def block() -> str:
+    return f"{table()}\n\nCurves: `benchmarks/results/join_hold_levers_curves.png`."
 
 
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--print", action="store_true", help="print the table, change nothing")
-    args = p.parse_args(argv)
-    if args.print:
-        print(table())
-    else:
-        rewrite()
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
+    print(table())
 
 
 if __name__ == "__main__":
