@@ -26,6 +26,7 @@ from benchmarks.reproduction.paper_summary import paper_summary
 from benchmarks.reproduction.reproduce import DOCS_BLOCK
 from benchmarks.reproduction.reproduce_report import markdown
 from benchmarks.studies.hold_levers_table import block as hold_levers_block
+from benchmarks.studies.hold_levers_table import shapes_block
 
 RESULTS_MD = REPO / "docs" / "results.md"
 REPRODUCTION_MD = REPO / "docs" / "reproduction.md"
@@ -204,6 +205,7 @@ BLOCKS = {
         "throughput": throughput,
         "few-shot": few_shot,
         "join-hold-levers": hold_levers_block,
+        "join-shapes": shapes_block,
     },
     REPRODUCTION_MD: {DOCS_BLOCK: lambda: markdown(_reproduction())},
     README: {"paper-summary": lambda: paper_summary(_reproduction())},

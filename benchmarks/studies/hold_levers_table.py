@@ -73,6 +73,42 @@ def block() -> str:
     return f"{table()}\n\nCurves: `benchmarks/results/join_hold_levers_curves.png`."
 
 
+#: join_shapes' shapes, as the table names them (the study's own SHAPES has the steps).
+SHAPE_LABELS = {
+    "one_team": "one team only: 3 green join 2g2r (5g2r)",
+    "second_join_in_search": "a second join (1 green, 1 red) at 52, inside the first's "
+                             "search (4g4r)",
+    "leave_in_search": "green_0 leaves at 52, inside the search of a 3g3r join (2g3r)",
+}
+
+
+def shapes_block(results: Path = RESULTS) -> str:
+    """docs/results.md's ``join-shapes`` block from ``join_shapes.json``: per shape and
+    seed, episodes to target under the hold rule (or why not) and the score at 1000."""
+    path = results / "join_shapes.json"
+    runs = json.loads(path.read_text())["runs"].values() if path.exists() else []
+    seeds = sorted({r["seed"] for r in runs})
+    lines = ["| shape | " + " | ".join(f"seed {s}" for s in seeds)
+             + " | at or above target by 1000 |", "|---|" + "---|" * (len(seeds) + 1)]
+    for shape, label in SHAPE_LABELS.items():
+        mine = {r["seed"]: r for r in runs if r["shape"] == shape}
+        if not mine:
+            continue
+        cells, ok = [], 0
+        for s in seeds:
+            r = mine.get(s)
+            if r is None:
+                cells.append("not run")
+                continue
+            at = at_episode(r, 1000)
+            ok += at is not None and at >= r["target"]
+            held = f"{r['episodes_to_target']}, lowest after {r['min_after_crossing']:.2f}" \
+                if r["held"] else f"not held: {r['hold_failure']}"
+            cells.append(f"{held}; {at:.2f} at 1000 (target {r['target']:.3f})")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {ok} of {len(mine)} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
     argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     print(table())
