@@ -410,6 +410,12 @@ def test_few_shot_batches_come_from_rows_with_the_newcomer(ray_session, monkeypa
                                       r"allowed: \['own', 'all'\]"),
     ({"new_agent_init": "mean"}, r"new_agent_init='mean' is not allowed; allowed: "
                                  r"\['search', 'all_mean', 'random', 'team_mean'\]"),
+    ({"few_shot_check_episodes": -1}, r"few_shot_check_episodes=-1 is not allowed"),
+    ({"few_shot_restore_lr_factor": 0}, r"few_shot_restore_lr_factor=0 is not allowed"),
+    ({"few_shot_restore_lr_factor": 0.5, "few_shot_check_episodes": 0},
+     r"few_shot_restore_lr_factor=0.5 is not allowed with few_shot_check_episodes=0"),
+    ({"few_shot_restore_lr_factor": 0.5, "few_shot_lr": None},
+     r"few_shot_restore_lr_factor=0.5 is not allowed with few_shot_lr=None"),
 ])
 def test_bad_few_shot_settings(bad, match):
     with pytest.raises(ValueError, match=match):

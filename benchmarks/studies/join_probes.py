@@ -152,8 +152,9 @@ VARIANTS = {
     # (lr halved) when a check falls below it (`few_shot_check_episodes`): on the 3g1r
     # fixture under bf16 it kept seeds 0 / 1 / 2 at 0.96 / 1.20 / 1.03 from starts of
     # 0.96 / 1.04 / 1.02 to 40 iterations. Defined after those probes, before any run.
-    "hold_lr1_full2_check4": ("few_shot", {**HIDDEN, **LR1_FULL2,
-                                           "few_shot_check_episodes": 4}),
+    "hold_lr1_full2_check4": ("few_shot", {**HIDDEN, **LR1_FULL2,  # 0.5: as it ran
+                                           "few_shot_check_episodes": 4,
+                                           "few_shot_restore_lr_factor": 0.5}),
     # ... at 3g3r seed 10 the halving froze it at 0.649 / confirm 0.620 (target 0.638)
     # from about 250 episodes on: the same restores without the lr cut. Defined then.
     "hold_lr1_full2_check4_keeplr": ("few_shot", {**HIDDEN, **LR1_FULL2,
@@ -174,7 +175,8 @@ VARIANTS = {
         "init_search_total_episodes": _n}) for _n in (50, 200)},
     "hold_lr1_full2_hl100_check4": ("few_shot", {**HIDDEN, **LR1_FULL2,
                                                  "few_shot_lr_half_life_updates": 100,
-                                                 "few_shot_check_episodes": 4}),
+                                                 "few_shot_check_episodes": 4,
+                                                 "few_shot_restore_lr_factor": 0.5}),
 }
 #: RoMA's variants ran on v0.4's phase lr where they name none (1e-2, not shared out);
 #: pinned, since the sweep moved those defaults.

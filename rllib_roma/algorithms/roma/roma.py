@@ -418,6 +418,13 @@ class RoMAConfig(AlgorithmConfig):
                 f"newcomer_embedding_bound={self.newcomer_embedding_bound!r} is not allowed "
                 "with use_id_embedding=False: there is no ID embedding to bound; allowed: "
                 "'none'")
+        if self.few_shot_restore_lr_factor != 1.0 and (
+                not self.few_shot_check_episodes or self.few_shot_lr is None):
+            why = "few_shot_check_episodes=0: nothing is restored" \
+                if not self.few_shot_check_episodes else \
+                "few_shot_lr=None: the phase keeps the normal rates, which it does not cut"
+            raise ValueError(f"few_shot_restore_lr_factor={self.few_shot_restore_lr_factor!r} "
+                             f"is not allowed with {why}; allowed: 1.0")
         if self.hidden_dim % self.num_heads:
             raise ValueError(f"hidden_dim={self.hidden_dim} must be divisible by num_heads="
                              f"{self.num_heads} (multi-head attention)")

@@ -31,7 +31,6 @@ class NewcomerCheck:
         self.episodes = int(episodes)
         self.reset_seed = CHECK_RESET_SEED + int(seed)
         self.best: dict[str, float] = {}
-        self.restores: dict[str, int] = {}
 
     @property
     def enabled(self) -> bool:
@@ -57,13 +56,10 @@ class NewcomerCheck:
                 keep.append(agent)
             else:
                 restore.append(agent)
-                self.restores[agent] = self.restores.get(agent, 0) + 1
         return keep, restore
 
     def get_state(self) -> dict[str, Any]:
-        return {"best": dict(self.best), "restores": dict(self.restores)}
+        return {"best": dict(self.best)}
 
     def set_state(self, state: dict[str, Any] | None) -> None:
-        state = state or {}
-        self.best = dict(state.get("best") or {})
-        self.restores = dict(state.get("restores") or {})
+        self.best = dict((state or {}).get("best") or {})

@@ -205,8 +205,7 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         self._kept = self._kept or {}
         self._backoff = self._backoff or {}
         for agent in keep:
-            self._kept[agent] = {n: p.detach().clone() for n, p in
-                                 self.module[agent].unwrapped().named_parameters()}
+            self._kept[agent] = self._own_parameters(agent)
         for agent in restore:
             if agent not in self._kept:
                 raise RuntimeError(f"{agent} has no kept parameters to restore")
@@ -233,9 +232,12 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
             return
         old = self._trust_centres or {}
         self._trust_centres = {
-            a: old.get(a) or {n: p.detach().clone()
-                              for n, p in self.module[a].unwrapped().named_parameters()}
-            for a in sorted(learning)}
+            a: old.get(a) or self._own_parameters(a) for a in sorted(learning)}
+
+    def _own_parameters(self, agent: str) -> dict[str, torch.Tensor]:
+        """A copy of every parameter of ``agent``'s module (online and target)."""
+        return {n: p.detach().clone() for n, p in
+                self.module[agent].unwrapped().named_parameters()}
 
     @torch.no_grad()
     def keep_in_trust_region(self) -> None:
@@ -293,11 +295,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         if self._check_component(PHASE_UPDATES, components, not_components):
             state[PHASE_UPDATES] = dict(self._phase_updates or {})
         if self._check_component(TRUST_CENTRES, components, not_components):
-            state[TRUST_CENTRES] = {a: {n: t.cpu().numpy() for n, t in c.items()}
-                                    for a, c in (self._trust_centres or {}).items()}
+            state[TRUST_CENTRES] = _to_numpy(self._trust_centres)
         if self._check_component(KEPT, components, not_components):
-            state[KEPT] = {a: {n: t.cpu().numpy() for n, t in c.items()}
-                           for a, c in (self._kept or {}).items()}
+            state[KEPT] = _to_numpy(self._kept)
             state[BACKOFF] = dict(self._backoff or {})
         return state
 
@@ -307,12 +307,9 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
         if PHASE_UPDATES in state:
             self._phase_updates = dict(state[PHASE_UPDATES])
         if state.get(TRUST_CENTRES):
-            self._trust_centres = {a: {n: torch.as_tensor(t, device=self._device)
-                                       for n, t in c.items()}
-                                   for a, c in state[TRUST_CENTRES].items()}
+            self._trust_centres = _to_tensors(state[TRUST_CENTRES], self._device)
         if KEPT in state:
-            self._kept = {a: {n: torch.as_tensor(t, device=self._device)
-                              for n, t in c.items()} for a, c in state[KEPT].items()}
+            self._kept = _to_tensors(state[KEPT], self._device)
             self._backoff = dict(state.get(BACKOFF) or {})
             self._set_agent_rates()
 
@@ -627,6 +624,16 @@ class RoMATorchLearner(RoMALearner, TorchLearner):
                 for p, t in zip(online.parameters(), target.parameters(), strict=True):
                     if p.requires_grad:
                         t.lerp_(p, tau)
+
+
+def _to_numpy(per_agent) -> dict:
+    """{agent: {parameter name: tensor}} as numpy, for the learner's state."""
+    return {a: {n: t.cpu().numpy() for n, t in c.items()} for a, c in (per_agent or {}).items()}
+
+
+def _to_tensors(per_agent, device) -> dict:
+    return {a: {n: torch.as_tensor(t, device=device) for n, t in c.items()}
+            for a, c in per_agent.items()}
 
 
 def _detached(value):
